@@ -57,9 +57,13 @@ evaluate:
 # Opt-in studies: snakemake --cores 2 results/studies/<dataset>/{ablation.md,k_sensitivity.png,correlation.png,texture}
 studies:
   n_pairs: 60               # test pairs each study variant is evaluated on (null: all)
+  # Schedule of every study training run (null: the dataset's preset). `quick` keeps the 16 runs of the
+  # ablation and K studies at ~1.5 min each on a 2-core CPU; the studies compare variants under one
+  # short schedule, so their absolute errors are above the main table's (use `paper` on a GPU).
+  preset: quick
   k_values: [20, 30, 50, 80, 100, 120, 150]
-  correlation: {snapshot_every: 50}
-  texture: {n_pairs: 3, methods: [surfmnet_sub, surfmnet_sub_zo, surfmnet_all, surfmnet_all_zo]}
+  correlation: {snapshot_every: 25}
+  texture: {n_pairs: 3, methods: [surfmnet_sub, surfmnet_all, surfmnet_all_zo, fmap_basic]}
 
 datasets:
   synthetic:

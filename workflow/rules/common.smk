@@ -95,9 +95,18 @@ def model_input(wildcards):
 
 def preset(wildcards):
     """The training preset of the wildcards' dataset (its own `preset`, else `train.preset`)."""
-    name = dataset_of(wildcards).preset or config["train"]["preset"]
+    return _named_preset(dataset_of(wildcards).preset or config["train"]["preset"], "train.preset")
+
+
+def study_preset(wildcards):
+    """The preset study variants train with: `studies.preset`, else the dataset's own."""
+    name = config["studies"].get("preset")
+    return _named_preset(name, "studies.preset") if name else preset(wildcards)
+
+
+def _named_preset(name, key):
     if name not in config["presets"]:
-        raise ValueError(f"train.preset {name!r} is not one of the presets {sorted(config['presets'])}")
+        raise ValueError(f"{key} {name!r} is not one of the presets {sorted(config['presets'])}")
     return dict(config["presets"][name], name=name)
 
 

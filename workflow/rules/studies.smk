@@ -3,7 +3,7 @@
 #   results/studies/<d>/k_sensitivity.png   K in config studies.k_values (supplementary figure)
 #   results/studies/<d>/correlation.png  unsupervised loss vs true error over training
 #   results/studies/<d>/texture          texture-transfer pictures for a few test pairs
-# All train on the train split (setting `sub`) with the configured preset.
+# All train on the train split (setting `sub`) with `studies.preset` (else the dataset's preset).
 
 
 rule train_variant:
@@ -16,7 +16,7 @@ rule train_variant:
         study="ablation|k_sensitivity",
     params:
         model=config["model"],
-        preset=lambda w: preset(w),
+        preset=lambda w: study_preset(w),
         seed=config["train"]["seed"],
         descriptor=config["train"]["descriptor"],
         device=config["train"].get("device", "auto"),
@@ -104,7 +104,7 @@ rule correlation_study:
         snapshots=directory("results/studies/{dataset}/correlation/snapshots"),
     params:
         model=config["model"],
-        preset=lambda w: preset(w),
+        preset=lambda w: study_preset(w),
         seed=config["train"]["seed"],
         descriptor=config["train"]["descriptor"],
         device=config["train"].get("device", "auto"),

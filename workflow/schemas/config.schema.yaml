@@ -106,6 +106,7 @@ properties:
     additionalProperties: false
     properties:
       n_pairs: {type: [integer, "null"], minimum: 1}
+      preset: {type: [string, "null"]}
       k_values:
         type: array
         items: {type: integer, minimum: 2}
