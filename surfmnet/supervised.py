@@ -49,7 +49,6 @@ twice, which is harmless for the loss (its columns are duplicated).
 
 from __future__ import annotations
 
-import csv
 import logging
 import os
 import time
@@ -62,10 +61,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .cache import FORMAT_VERSION, read_cache, read_h5
+from .cache import FORMAT_VERSION, read_h5
 from .mesh import InputError
 from .model import SURFMNet, SurfmnetConfig, project, solve_fmap
-from .train import ShapeTensors, TrainConfig, load_shapes, pick_device, resume_from, save_checkpoint, truncate_log
+from .train import ShapeTensors, TrainConfig, run_steps, save_checkpoint, setup_training
 
 logger = logging.getLogger(__name__)
 
@@ -471,16 +470,7 @@ def train_fmnet(cache_paths: Sequence[str | os.PathLike],
         ``n_shapes``, ``shapes``, ``preprocess``, ``descriptor``, ``method``, ``loss_mode``.
     """
     _check_mode(loss_mode)
-    if len(cache_paths) < 2:
-        raise ValueError(f"training needs at least two shapes, got {len(cache_paths)}")
-    device = pick_device(train_config.device)
-    torch.manual_seed(train_config.seed)
-    np.random.seed(train_config.seed)
-    width = read_cache(cache_paths[0], names=[train_config.descriptor])[0][train_config.descriptor].shape[1]
-    model_config = SurfmnetConfig.from_dict({**model_config.to_dict(), "n_samples": train_config.n_samples,
-                                             "in_dim": int(width)})
-    model = SURFMNet(model_config).to(device)
-    shapes = load_shapes(cache_paths, model_config.k_eig, train_config.descriptor, model_config.in_dim, device)
+    model, shapes, optimizer, generator, device = setup_training(cache_paths, model_config, train_config)
     corres = load_corres(cache_paths)
     for path, s, c in zip(cache_paths, shapes, corres):
         V = int(s.mass.shape[0])
@@ -489,54 +479,18 @@ def train_fmnet(cache_paths: Sequence[str | os.PathLike],
                              f"in [{c.min() if c.size else '-'}, {c.max() if c.size else '-'}]")
     geodesics = GeodesicStore(_geodesic_list(cache_paths, geodesic_paths, [s.name for s in shapes]),
                               n_vertices=[int(s.mass.shape[0]) for s in shapes], cache_bytes=geodesic_cache_bytes)
-    optimizer = torch.optim.Adam(model.parameters(), lr=train_config.lr)
-    generator = torch.Generator().manual_seed(train_config.seed)
-    log_csv = Path(log_csv)
     ckpt_extra = {"method": METHOD, "loss_mode": loss_mode}
+    logger.info("FMNet (%s soft error) on %d shapes, %s, device %s", loss_mode, len(shapes), train_config.preset,
+                device)
 
-    start = 0
-    resume = Path(resume_path) if resume_path else None
-    if resume is not None and resume.exists():
-        start = resume_from(resume, model, optimizer, generator, train_config,
-                            expected_extra={"method": METHOD, "loss_mode": loss_mode})
-    if start == 0 or not log_csv.exists():
-        log_csv.parent.mkdir(parents=True, exist_ok=True)
-        with open(log_csv, "w", newline="") as fh:
-            csv.writer(fh).writerow(["step", "seconds", "loss", "error"])
-    else:
-        truncate_log(log_csv, start)
+    def step_loss() -> dict[str, Tensor]:
+        batch = sample_supervised_batch(shapes, corres, geodesics, train_config.batch_size,
+                                        train_config.n_samples, generator)
+        return fmnet_loss(model, batch, loss_mode)
 
-    logger.info("FMNet (%s soft error) on %d shapes, %s, device %s, steps %d..%d", loss_mode, len(shapes),
-                train_config.preset, device, start + 1, train_config.n_steps)
-    model.train()
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=train_config.n_steps, initial=start, desc="fmnet", unit="step", mininterval=2.0)
     t0 = time.perf_counter()
-    last: dict[str, float] = {}
-    with open(log_csv, "a", newline="") as fh:
-        writer = csv.writer(fh)
-        for step in range(start + 1, train_config.n_steps + 1):
-            batch = sample_supervised_batch(shapes, corres, geodesics, train_config.batch_size,
-                                            train_config.n_samples, generator)
-            out = fmnet_loss(model, batch, loss_mode)
-            optimizer.zero_grad(set_to_none=True)
-            out["loss"].backward()
-            optimizer.step()
-            last = {k: float(v.detach()) for k, v in out.items()}
-            if not np.isfinite(last["loss"]):
-                raise FloatingPointError(f"FMNet training diverged at step {step}: {last}")
-            writer.writerow([step, f"{time.perf_counter() - t0:.3f}", f"{last['loss']:.6g}", f"{last['error']:.6g}"])
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix({k: f"{v:.3g}" for k, v in last.items()}, refresh=False)
-            if resume is not None and (step % train_config.checkpoint_every == 0 or step == train_config.n_steps):
-                fh.flush()
-                save_checkpoint(resume, model, optimizer, step, train_config, generator, extra=ckpt_extra)
-    if bar is not None:
-        bar.close()
+    last, start = run_steps(step_loss, model, optimizer, generator, train_config, log_csv, ["loss", "error"], "loss",
+                            resume_path=resume_path, checkpoint_extra=ckpt_extra, progress=progress, desc="fmnet")
     seconds = time.perf_counter() - t0
     done = train_config.n_steps - start
     info = {**ckpt_extra, "seconds": seconds, "seconds_per_step": seconds / max(done, 1), "final": last,

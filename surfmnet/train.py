@@ -15,7 +15,7 @@ import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
@@ -226,6 +226,98 @@ def truncate_log(log_csv: Path, step: int) -> None:
         csv.writer(fh).writerows(kept)
 
 
+def setup_training(cache_paths: Sequence[str | os.PathLike], model_config: SurfmnetConfig,
+                   train_config: TrainConfig) -> tuple[SURFMNet, list[ShapeTensors], torch.optim.Optimizer,
+                                                       torch.Generator, torch.device]:
+    """Seeded model, shapes, optimizer and random stream for a training run on ``cache_paths``.
+
+    The network keeps the caches' descriptor width (352 for SHOT with 11 bins, ``n_energies``
+    for WKS, ...) and ``train_config.n_samples``; the rest of ``model_config`` is used as given.
+    """
+    if len(cache_paths) < 2:
+        raise ValueError(f"training needs at least two shapes, got {len(cache_paths)}")
+    device = pick_device(train_config.device)
+    torch.manual_seed(train_config.seed)
+    np.random.seed(train_config.seed)
+    width = read_cache(cache_paths[0], names=[train_config.descriptor])[0][train_config.descriptor].shape[1]
+    model_config = SurfmnetConfig.from_dict({**model_config.to_dict(), "n_samples": train_config.n_samples,
+                                             "in_dim": int(width)})
+    model = SURFMNet(model_config).to(device)
+    shapes = load_shapes(cache_paths, model_config.k_eig, train_config.descriptor, model_config.in_dim, device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=train_config.lr)
+    generator = torch.Generator().manual_seed(train_config.seed)
+    return model, shapes, optimizer, generator, device
+
+
+def run_steps(step_loss: Callable[[], dict[str, torch.Tensor]], model: SURFMNet, optimizer: torch.optim.Optimizer,
+              generator: torch.Generator, train_config: TrainConfig, log_csv: str | os.PathLike,
+              columns: Sequence[str], objective: str, resume_path: str | os.PathLike | None = None,
+              checkpoint_extra: dict[str, Any] | None = None, progress: bool = True, desc: str = "train",
+              snapshot_dir: str | os.PathLike | None = None, snapshot_every: int = 0) -> tuple[dict[str, float], int]:
+    """The resumable optimisation loop shared by SURFMNet and FMNet training.
+
+    Parameters
+    ----------
+    step_loss : callable
+        Draws a batch from ``generator`` and returns named scalar tensors, among them ``objective``.
+    columns : names of ``step_loss``'s outputs logged per step (``log_csv``: step, seconds, *columns)
+    objective : the output minimised
+    resume_path : rolling checkpoint, written every ``checkpoint_every`` steps; if present and
+        compatible (same configs and ``checkpoint_extra``), the loop resumes from it
+    snapshot_dir, snapshot_every : also keep ``snapshot_dir/step_<n>.pt`` every ``snapshot_every`` steps
+
+    Returns
+    -------
+    last : dict name -> float, the last step's logged values
+    start : the step the loop resumed from (0: from scratch)
+    """
+    log_csv = Path(log_csv)
+    start = 0
+    resume = Path(resume_path) if resume_path else None
+    if resume is not None and resume.exists():
+        start = resume_from(resume, model, optimizer, generator, train_config, expected_extra=checkpoint_extra)
+    if start == 0 or not log_csv.exists():
+        log_csv.parent.mkdir(parents=True, exist_ok=True)
+        with open(log_csv, "w", newline="") as fh:
+            csv.writer(fh).writerow(["step", "seconds", *columns])
+    else:
+        truncate_log(log_csv, start)
+
+    logger.info("%s: steps %d..%d", desc, start + 1, train_config.n_steps)
+    model.train()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=train_config.n_steps, initial=start, desc=desc, unit="step", mininterval=2.0)
+    t0 = time.perf_counter()
+    last: dict[str, float] = {}
+    with open(log_csv, "a", newline="") as fh:
+        writer = csv.writer(fh)
+        for step in range(start + 1, train_config.n_steps + 1):
+            out = step_loss()
+            optimizer.zero_grad(set_to_none=True)
+            out[objective].backward()
+            optimizer.step()
+            last = {k: float(out[k].detach()) for k in columns}
+            if not np.isfinite(last[objective]):
+                raise FloatingPointError(f"{desc} diverged at step {step}: loss {last}")
+            writer.writerow([step, f"{time.perf_counter() - t0:.3f}", *(f"{last[k]:.6g}" for k in columns)])
+            if step % 10 == 0:
+                fh.flush()  # the log is readable while training runs
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix({k: f"{v:.3g}" for k, v in last.items()}, refresh=False)
+            if resume is not None and (step % train_config.checkpoint_every == 0 or step == train_config.n_steps):
+                fh.flush()
+                save_checkpoint(resume, model, optimizer, step, train_config, generator, extra=checkpoint_extra)
+            if snapshot_dir is not None and snapshot_every and step % snapshot_every == 0:
+                save_checkpoint(Path(snapshot_dir) / f"step_{step:06d}.pt", model, None, step, train_config)
+    if bar is not None:
+        bar.close()
+    return last, start
+
+
 def train(cache_paths: Sequence[str | os.PathLike], model_out: str | os.PathLike, log_csv: str | os.PathLike,
           model_config: SurfmnetConfig, train_config: TrainConfig, resume_path: str | os.PathLike | None = None,
           progress: bool = True, snapshot_dir: str | os.PathLike | None = None,
@@ -245,67 +337,18 @@ def train(cache_paths: Sequence[str | os.PathLike], model_out: str | os.PathLike
     -------
     dict with ``seconds``, ``seconds_per_step``, ``final`` (last terms), ``device``.
     """
-    if len(cache_paths) < 2:
-        raise ValueError(f"training needs at least two shapes, got {len(cache_paths)}")
-    device = pick_device(train_config.device)
-    torch.manual_seed(train_config.seed)
-    np.random.seed(train_config.seed)
-    width = read_cache(cache_paths[0], names=[train_config.descriptor])[0][train_config.descriptor].shape[1]
-    # the network keeps the descriptor width (352 for SHOT with 11 bins, n_energies for WKS, ...)
-    model_config = SurfmnetConfig.from_dict({**model_config.to_dict(), "n_samples": train_config.n_samples,
-                                             "in_dim": int(width)})
-    model = SURFMNet(model_config).to(device)
-    shapes = load_shapes(cache_paths, model_config.k_eig, train_config.descriptor, model_config.in_dim, device)
-    optimizer = torch.optim.Adam(model.parameters(), lr=train_config.lr)
-    generator = torch.Generator().manual_seed(train_config.seed)
-    log_csv = Path(log_csv)
-    terms = [f"E{i + 1}" for i, on in enumerate(model_config.enabled) if on]
+    model, shapes, optimizer, generator, device = setup_training(cache_paths, model_config, train_config)
+    terms = [f"E{i + 1}" for i, on in enumerate(model.config.enabled) if on]
+    logger.info("training on %d shapes, %s, device %s", len(shapes), train_config.preset, device)
 
-    start = 0
-    resume = Path(resume_path) if resume_path else None
-    if resume is not None and resume.exists():
-        start = resume_from(resume, model, optimizer, generator, train_config)
-    if start == 0 or not log_csv.exists():
-        log_csv.parent.mkdir(parents=True, exist_ok=True)
-        with open(log_csv, "w", newline="") as fh:
-            csv.writer(fh).writerow(["step", "seconds", "total", *terms])
-    else:
-        truncate_log(log_csv, start)
+    def step_loss() -> dict[str, torch.Tensor]:
+        batch = sample_batch(shapes, train_config.batch_size, train_config.n_samples, generator)
+        return model.loss(batch, generator=generator)
 
-    logger.info("training on %d shapes, %s, device %s, steps %d..%d", len(shapes), train_config.preset, device,
-                start + 1, train_config.n_steps)
-    model.train()
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=train_config.n_steps, initial=start, desc="train", unit="step", mininterval=2.0)
     t0 = time.perf_counter()
-    last: dict[str, float] = {}
-    with open(log_csv, "a", newline="") as fh:
-        writer = csv.writer(fh)
-        for step in range(start + 1, train_config.n_steps + 1):
-            batch = sample_batch(shapes, train_config.batch_size, train_config.n_samples, generator)
-            out = model.loss(batch, generator=generator)
-            optimizer.zero_grad(set_to_none=True)
-            out["total"].backward()
-            optimizer.step()
-            last = {k: float(v.detach()) for k, v in out.items() if k == "total" or k in terms}
-            if not np.isfinite(last["total"]):
-                raise FloatingPointError(f"training diverged at step {step}: loss {last}")
-            writer.writerow([step, f"{time.perf_counter() - t0:.3f}", *(f"{last[k]:.6g}" for k in ["total", *terms])])
-            if step % 10 == 0:
-                fh.flush()  # the log is readable while training runs
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix({k: f"{v:.3g}" for k, v in last.items()}, refresh=False)
-            if resume is not None and (step % train_config.checkpoint_every == 0 or step == train_config.n_steps):
-                fh.flush()
-                save_checkpoint(resume, model, optimizer, step, train_config, generator)
-            if snapshot_dir is not None and snapshot_every and step % snapshot_every == 0:
-                save_checkpoint(Path(snapshot_dir) / f"step_{step:06d}.pt", model, None, step, train_config)
-    if bar is not None:
-        bar.close()
+    last, start = run_steps(step_loss, model, optimizer, generator, train_config, log_csv, ["total", *terms],
+                            "total", resume_path=resume_path, progress=progress, desc="train",
+                            snapshot_dir=snapshot_dir, snapshot_every=snapshot_every)
     seconds = time.perf_counter() - t0
     done = train_config.n_steps - start
     info = {"seconds": seconds, "seconds_per_step": seconds / max(done, 1), "final": last, "device": str(device),
