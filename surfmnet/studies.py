@@ -56,30 +56,99 @@ def _plt():
     return plt
 
 
+def describe_schedule(preset: Mapping[str, Any], k_eig: int | None = None, n_pairs: int | None = None) -> str:
+    """One line naming a study's training schedule and evaluation pairs, for its table and plot."""
+    parts = [f"preset `{preset.get('name', 'custom')}`: {preset['n_steps']} steps x {preset['batch_size']} pairs "
+             f"x {preset['n_samples']} vertices"]
+    if k_eig is not None:
+        parts.append(f"K = {k_eig}")
+    if n_pairs is not None:
+        parts.append(f"{n_pairs} test pairs")
+    return ", ".join(parts)
+
+
+def rank_agreement(ours: Sequence[float], paper: Sequence[float]) -> float | None:
+    """Spearman rank correlation of two error lists (None with fewer than 3 finite pairs)."""
+    from scipy.stats import spearmanr
+
+    both = [(o, p) for o, p in zip(ours, paper) if p is not None and np.isfinite(o)]
+    if len(both) < 3:
+        return None
+    return float(spearmanr([o for o, _ in both], [p for _, p in both])[0])
+
+
 def ablation_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, eval_dirs: Mapping[str, str | os.PathLike],
-                    paper: Mapping[str, Any], dataset: str) -> list[dict[str, Any]]:
-    """Table of mean/p95/max per penalty subset, beside the paper's mean error (FAUST)."""
+                    paper: Mapping[str, Any], dataset: str, schedule: str = "",
+                    out_png: str | os.PathLike | None = None) -> list[dict[str, Any]]:
+    """Table of mean/p95/max per penalty subset, beside the paper's mean error (FAUST).
+
+    Also ranks the variants, ours and the paper's, and gives the Spearman correlation of the
+    two rankings: the studies run a short schedule, so the ordering is what can be compared.
+    """
+    published = paper.get("ablation", {})
     rows = []
     for name, folder in eval_dirs.items():
         stats = eval_stats(folder, default=_NO_STATS)
-        rows.append({"variant": name, **stats, "paper_mean": paper.get("ablation", {}).get(name)})
+        rows.append({"variant": name, **stats, "paper_mean": published.get(name)})
+    _add_ranks(rows, "mean", "rank")
+    _add_ranks([r for r in rows if r["paper_mean"] is not None], "paper_mean", "paper_rank")
+    rho = rank_agreement([r["mean"] for r in rows], [r["paper_mean"] for r in rows])
     with open(out_csv, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=["variant", "mean", "p95", "max", "paper_mean"])
+        fields = ["variant", "mean", "p95", "max", "rank", "paper_mean", "paper_rank"]
+        writer = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(rows)
-    lines = [f"# Ablation of the penalty terms on `{dataset}` (surfmnet_sub, units of sqrt(area))", "",
-             f"Paper: {paper.get('ablation', {}).get('note', '')}", "",
-             "| Penalties | Mean | 95th pct | Max | Paper mean (FAUST) |", "|---|---:|---:|---:|---:|"]
+    lines = [f"# Ablation of the penalty terms on `{dataset}` (surfmnet_sub, units of sqrt(area))", ""]
+    if schedule:
+        lines += [f"Schedule: {schedule}.", ""]
+    lines += [f"Paper: {published.get('note', '')}", "",
+              "| Penalties | Mean | 95th pct | Max | Rank | Paper mean (FAUST) | Paper rank |",
+              "|---|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         pub = "–" if r["paper_mean"] is None else f"{r['paper_mean']:.3f}"
-        lines.append(f"| {r['variant']} | {r['mean']:.3f} | {r['p95']:.3f} | {r['max']:.3f} | {pub} |")
+        lines.append(f"| {r['variant']} | {r['mean']:.3f} | {r['p95']:.3f} | {r['max']:.3f} | {r.get('rank', '–')} "
+                     f"| {pub} | {r.get('paper_rank', '–')} |")
+    lines += ["", "Spearman rank correlation of our ordering with the paper's: "
+              + ("–" if rho is None else f"{rho:.2f}") + " (1: same order of the variants)."]
     Path(out_md).write_text("\n".join(lines) + "\n")
+    if out_png is not None:
+        _ablation_plot(out_png, rows, dataset, schedule, rho)
     return rows
 
 
+def _add_ranks(rows: list[dict[str, Any]], key: str, rank_key: str) -> None:
+    finite = sorted((r for r in rows if r[key] is not None and np.isfinite(r[key])), key=lambda r: r[key])
+    for i, r in enumerate(finite, 1):
+        r[rank_key] = i
+
+
+def _ablation_plot(out_png: str | os.PathLike, rows: Sequence[Mapping[str, Any]], dataset: str, schedule: str,
+                   rho: float | None) -> None:
+    plt = _plt()
+    x = np.arange(len(rows))
+    fig, ax = plt.subplots(figsize=(7.5, 3.8), dpi=120)
+    ax.bar(x - 0.2, [r["mean"] for r in rows], 0.4, label=f"ours ({dataset})")
+    ax.bar(x + 0.2, [np.nan if r["paper_mean"] is None else r["paper_mean"] for r in rows], 0.4,
+           label="paper (FAUST)", color="0.6")
+    ax.set_xticks(x, [r["variant"] for r in rows], rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("mean geodesic error")
+    title = "Ablation of the penalty terms"
+    if rho is not None:
+        title += f" (rank correlation with the paper {rho:.2f})"
+    ax.set_title(title, fontsize=10)
+    if schedule:
+        ax.text(0.01, 0.97, schedule.replace("`", ""), transform=ax.transAxes, va="top", fontsize=7)
+    ax.legend(fontsize=8, loc="upper right")
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out_png)
+    plt.close(fig)
+
+
 def k_sensitivity_report(out_png: str | os.PathLike, out_csv: str | os.PathLike,
-                         eval_dirs: Mapping[int, str | os.PathLike], dataset: str) -> list[dict[str, Any]]:
-    """Mean error against the number of eigenfunctions K (line plot and CSV)."""
+                         eval_dirs: Mapping[int, str | os.PathLike], dataset: str,
+                         schedule: str = "") -> list[dict[str, Any]]:
+    """Mean error against the number of eigenfunctions K (line plot with the 95th percentile, and CSV)."""
     rows = []
     for k, folder in sorted(eval_dirs.items()):
         stats = eval_stats(folder, default=_NO_STATS)
@@ -89,11 +158,21 @@ def k_sensitivity_report(out_png: str | os.PathLike, out_csv: str | os.PathLike,
         writer.writeheader()
         writer.writerows(rows)
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(5, 3.6), dpi=120)
-    ax.plot([r["k"] for r in rows], [r["mean"] for r in rows], "o-", lw=1.8)
+    fig, ax = plt.subplots(figsize=(5.5, 3.8), dpi=120)
+    ks = [r["k"] for r in rows]
+    ax.plot(ks, [r["mean"] for r in rows], "o-", lw=1.8, label="mean")
+    ax.plot(ks, [r["p95"] for r in rows], "s--", lw=1.2, color="0.5", label="95th percentile")
+    finite = [r for r in rows if np.isfinite(r["mean"])]
+    if finite:
+        best = min(finite, key=lambda r: r["mean"])
+        ax.annotate(f"best K = {best['k']}", (best["k"], best["mean"]), textcoords="offset points", xytext=(0, 8),
+                    ha="center", fontsize=8)
     ax.set_xlabel("number of eigenfunctions K")
-    ax.set_ylabel("mean geodesic error")
-    ax.set_title(f"{dataset}: sensitivity to K (surfmnet_sub)")
+    ax.set_ylabel("geodesic error")
+    ax.set_title(f"{dataset}: sensitivity to K (surfmnet_sub)", fontsize=10)
+    if schedule:
+        ax.text(0.01, 0.99, schedule.replace("`", ""), transform=ax.transAxes, va="top", fontsize=6.5)
+    ax.legend(fontsize=8, loc="center right")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(out_png)

@@ -12,7 +12,7 @@ validate(config, "../schemas/config.schema.yaml")
 sys.path.insert(0, str(Path(workflow.basedir).parent))
 from surfmnet.datasets import NAME_PATTERN, resolve_datasets  # noqa: E402
 from surfmnet.evaluate import parse_method  # noqa: E402
-from surfmnet.studies import ABLATION_VARIANTS, variant_slug  # noqa: E402
+from surfmnet.studies import ABLATION_VARIANTS, describe_schedule, variant_slug  # noqa: E402
 
 DATASETS = resolve_datasets(config, root=".")
 GENERATED = [name for name, d in DATASETS.items() if d.generator is not None]
@@ -102,6 +102,13 @@ def study_preset(wildcards):
     """The preset study variants train with: `studies.preset`, else the dataset's own."""
     name = config["studies"].get("preset")
     return _named_preset(name, "studies.preset") if name else preset(wildcards)
+
+
+def study_schedule(wildcards, with_k):
+    """The studies' schedule in words (named in their tables and plots)."""
+    chosen = study_preset(wildcards)
+    k_eig = chosen.get("k_eig", config["model"]["k_eig"]) if with_k else None
+    return describe_schedule(chosen, k_eig=k_eig, n_pairs=len(study_pairs(dataset_of(wildcards))))
 
 
 def _named_preset(name, key):

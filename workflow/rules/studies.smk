@@ -63,10 +63,12 @@ rule ablation_study:
         lambda w: [f"results/studies/{w.dataset}/ablation/{v}/eval" for v in ABLATION_SLUGS.values()],
     output:
         md="results/studies/{dataset}/ablation.md",
-        csv=report("results/studies/{dataset}/ablation.csv", caption="../report/ablation.rst",
+        csv="results/studies/{dataset}/ablation.csv",
+        png=report("results/studies/{dataset}/ablation.png", caption="../report/ablation.rst",
                    category="Studies", subcategory="{dataset}"),
     params:
         names=list(ABLATION_SLUGS),
+        schedule=lambda w: study_schedule(w, with_k=True),
     conda:
         "../envs/surfmnet.yaml"
     log:
@@ -84,6 +86,7 @@ rule k_sensitivity_study:
         csv="results/studies/{dataset}/k_sensitivity.csv",
     params:
         names=config["studies"]["k_values"],
+        schedule=lambda w: study_schedule(w, with_k=False),
     conda:
         "../envs/surfmnet.yaml"
     log:

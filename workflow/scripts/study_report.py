@@ -10,7 +10,7 @@ from surfmnet.studies import ablation_report, k_sensitivity_report
 evals = dict(zip(snakemake.params.names, snakemake.input))
 if snakemake.rule == "ablation_study":
     run_rule(snakemake, ablation_report, snakemake.output.md, snakemake.output.csv, evals, paper_results(),
-             snakemake.wildcards.dataset)
+             snakemake.wildcards.dataset, schedule=snakemake.params.schedule, out_png=snakemake.output.png)
 else:
     run_rule(snakemake, k_sensitivity_report, snakemake.output.png, snakemake.output.csv, evals,
-             snakemake.wildcards.dataset)
+             snakemake.wildcards.dataset, schedule=snakemake.params.schedule)

@@ -1,0 +1,70 @@
+"""Study reports: ablation ranks against the paper, K plot, loss/error correlation."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from surfmnet.studies import (ABLATION_VARIANTS, ablation_report, correlation_report, describe_schedule,
+                              k_sensitivity_report, rank_agreement)
+
+
+def _eval_dir(root, name, mean):
+    """An evaluation folder whose errors have the given mean (a constant error per point)."""
+    folder = root / name
+    folder.mkdir(parents=True)
+    np.savez(folder / "errors.npz", errors=np.full(50, mean))
+    return folder
+
+
+PAPER = {"ablation": {name: 0.01 * (i + 1) for i, name in enumerate(ABLATION_VARIANTS)}, "note": "test"}
+
+
+@pytest.mark.parametrize("order, rho", [(1, 1.0), (-1, -1.0)])
+def test_ablation_ranks_follow_the_errors_and_compare_with_the_paper(tmp_path, order, rho):
+    names = list(ABLATION_VARIANTS)
+    means = [0.1 + order * 0.01 * i for i in range(len(names))]
+    dirs = {n: _eval_dir(tmp_path, f"v{i}", m) for i, (n, m) in enumerate(zip(names, means))}
+    schedule = describe_schedule({"name": "quick", "n_steps": 250, "batch_size": 4, "n_samples": 600},
+                                 k_eig=30, n_pairs=60)
+    rows = ablation_report(tmp_path / "a.md", tmp_path / "a.csv", dirs, PAPER, "toy", schedule=schedule,
+                           out_png=tmp_path / "a.png")
+    expected_rank = list(range(1, 10)) if order == 1 else list(range(9, 0, -1))
+    assert [r["rank"] for r in rows] == expected_rank
+    assert [r["paper_rank"] for r in rows] == list(range(1, 10))
+    md = (tmp_path / "a.md").read_text()
+    assert f"correlation of our ordering with the paper's: {rho:.2f}" in md
+    assert "250 steps x 4 pairs x 600 vertices, K = 30, 60 test pairs" in md
+    assert (tmp_path / "a.png").stat().st_size > 1000
+    with open(tmp_path / "a.csv") as fh:
+        table = list(csv.DictReader(fh))
+    assert float(table[0]["mean"]) == pytest.approx(means[0])
+
+
+def test_rank_agreement_ignores_variants_without_a_published_number():
+    assert rank_agreement([0.3, 0.1, 0.2, 0.5], [3.0, 1.0, 2.0, None]) == pytest.approx(1.0)
+    assert rank_agreement([0.3, 0.1], [3.0, 1.0]) is None
+    assert rank_agreement([0.3, float("nan"), 0.2, 0.1], [3.0, 1.0, 2.0, 1.5]) == pytest.approx(1.0)
+
+
+def test_k_sensitivity_rows_are_sorted_by_k(tmp_path):
+    dirs = {120: _eval_dir(tmp_path, "k120", 0.3), 20: _eval_dir(tmp_path, "k20", 0.1),
+            50: _eval_dir(tmp_path, "k50", 0.2)}
+    rows = k_sensitivity_report(tmp_path / "k.png", tmp_path / "k.csv", dirs, "toy", schedule="preset `quick`")
+    assert [(r["k"], round(r["mean"], 6)) for r in rows] == [(20, 0.1), (50, 0.2), (120, 0.3)]
+    assert (tmp_path / "k.png").stat().st_size > 1000
+
+
+def test_correlation_of_a_loss_that_tracks_the_error(tmp_path):
+    log = tmp_path / "train.csv"
+    steps = np.arange(1, 101)
+    loss = 1e6 * np.exp(-steps / 30)
+    with open(log, "w") as fh:
+        fh.write("step,seconds,total\n")
+        fh.writelines(f"{s},{s * 0.1},{v}\n" for s, v in zip(steps, loss))
+    evals = {s: _eval_dir(tmp_path, f"s{s}", 0.05 + 0.3 * np.exp(-s / 30)) for s in (20, 40, 60, 80, 100)}
+    result = correlation_report(tmp_path / "c.png", tmp_path / "c.json", log, evals, "toy")
+    assert result["spearman_rho"] == pytest.approx(1.0)
+    assert result["pearson_r"] > 0.9
+    assert json.loads((tmp_path / "c.json").read_text())["steps"] == [20, 40, 60, 80, 100]
