@@ -25,7 +25,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .evaluate import parse_method, summarise_errors
+from .evaluate import METHOD_RE, parse_method, summarise_errors
 
 logger = logging.getLogger(__name__)
 
@@ -84,6 +84,11 @@ def build_table(dataset: str, summary: Mapping[str, Mapping[str, float]], paper:
     return "\n".join(lines) + "\n"
 
 
+def _implemented(paper_method: str) -> bool:
+    """Whether a paper row is a method this package can run (``fmap_ours_opt`` is ``fmap_ours_opt_<setting>``)."""
+    return paper_method == "fmap_ours_opt" or METHOD_RE.match(paper_method) is not None
+
+
 def build_paper_table(dataset: str, summary: Mapping[str, Mapping[str, float]], paper: Mapping[str, Any]) -> str:
     """Every row of the paper's table for this dataset, our measured row beside it where we ran it."""
     column = paper["datasets"].get(dataset)
@@ -103,7 +108,9 @@ def build_paper_table(dataset: str, summary: Mapping[str, Mapping[str, float]], 
         pub_cell = " / ".join(f"{v:.2f}" for v in pub)
         for method in ours_by_key.get(key, [None]):
             if method is None:
-                lines.append(f"| {entry['label']} | {pub_cell} | not run here | – | – |")
+                missing = ("implemented, not in `evaluate.methods` of this run" if _implemented(key)
+                           else "not implemented here (needs the authors' third-party code)")
+                lines.append(f"| {entry['label']} | {pub_cell} | {missing} | – | – |")
                 continue
             st = summary[method]
             ratio = st["mean"] * 1e3 / pub[0]

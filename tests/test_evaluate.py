@@ -82,5 +82,6 @@ def test_paper_table_lists_every_published_row():
     table = build_paper_table("faust_remeshed", {"surfmnet_sub": {"mean": 0.05, "p95": 0.2, "max": 1.0},
                                                  "surfmnet_sub_zo": {"mean": 0.02, "p95": 0.05, "max": 0.9}}, paper)
     assert "| SURFMNet Subset | 92.09 / 493.60 / 1279.40 | surfmnet_sub | 50.00 / 200.00 / 1000.00 | matches or beats" in table
-    assert "| BCICP | 31.08 / 64.51 / 1149.90 | not run here |" in table
+    assert "| BCICP | 31.08 / 64.51 / 1149.90 | not implemented here (needs the authors' third-party code) |" in table
+    assert "| FMNet + ICP | 47.53 / 237.30 / 1348.60 | implemented, not in `evaluate.methods` of this run |" in table
     assert "| (no published row) | – | surfmnet_sub_zo |" in table

@@ -131,7 +131,6 @@ def test_fmap_basic_recovers_permutation(pair, weights):
     k = 20
     ev1, ev2 = pair["evecs_1"][:, :k], pair["evecs_2"][:, :k]
     ev = pair["evals"][:k]
-    V = ev1.shape[0]
     # "good" but noisy descriptors: smooth functions + white noise, permuted consistently
     v = pair["v"]
     base = np.concatenate([v, v**2, np.sin(3 * v), np.cos(2 * v), v[:, [0]] * v[:, [1]]], axis=1)  # (V, 13)
