@@ -204,15 +204,22 @@ def test_studies_run_on_synthetic_data(tmp_path):
     config["presets"]["smoke"]["n_steps"] = 15
     project = make_project(tmp_path, config)
     studies = project / "results" / "studies" / "synthetic"
-    snakemake(project, *(str(studies.relative_to(project) / t) for t in
-                         ("ablation.md", "k_sensitivity.png", "correlation.png", "texture")))
+    targets = [str(studies.relative_to(project) / t) for t in
+               ("ablation.md", "k_sensitivity.png", "correlation.png", "texture")]
+    snakemake(project, *targets)
     ablation = (studies / "ablation.md").read_text()
     assert ablation.count("\n| E") == 9 and "| E1+E2+E3+E4 |" in ablation and "0.044" in ablation
+    assert "Schedule: preset `smoke`: 15 steps x 2 pairs x 300 vertices, K = 30, 1 test pairs." in ablation
+    assert "rank correlation of our ordering with the paper's" in ablation and (studies / "ablation.png").exists()
     assert (studies / "k_sensitivity.csv").read_text().splitlines()[0] == "k,mean,p95,max"
     corr = json.loads((studies / "correlation.json").read_text())
     assert corr["steps"] == [5, 10, 15] and -1 <= corr["pearson_r"] <= 1
     pictures = list((studies / "texture").glob("*.png"))
     assert [p.name for p in pictures] == ["shape_003__shape_004.png"]
+    # the captioned report of the studies (the command the README gives)
+    snakemake(project, "--report", "report.html", *targets)
+    html = (project / "report.html").read_text(errors="replace")
+    assert "ablation.png" in html and "k_sensitivity.png" in html and "correlation.png" in html
 
 
 def test_cross_dataset_setting_trains_on_the_other_dataset(tmp_path):
