@@ -151,8 +151,13 @@ def plot_curves(path: str | os.PathLike, thresholds: np.ndarray, curves: Mapping
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5.5, 4.2), dpi=120)
+    # one colour per base method, one line style per refinement, so 9+ curves stay readable
+    bases = list(dict.fromkeys(parse_method(m)["base"] for m in curves))
+    styles = {None: "-", "icp": "--", "zo": ":"}
     for method, curve in curves.items():
-        ax.plot(thresholds, curve, label=method, lw=1.8)
+        spec = parse_method(method)
+        ax.plot(thresholds, curve, label=method, lw=1.8, color=f"C{bases.index(spec['base']) % 10}",
+                linestyle=styles.get(spec["refine"], "-"))
     ax.set_xlabel("geodesic error (units of sqrt(area))")
     ax.set_ylabel("fraction of correspondences")
     ax.set_xlim(0, thresholds[-1])
