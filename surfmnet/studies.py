@@ -180,10 +180,49 @@ def k_sensitivity_report(out_png: str | os.PathLike, out_csv: str | os.PathLike,
     return rows
 
 
+def pair_losses(model_path: str | os.PathLike, caches: Mapping[str, str | os.PathLike],
+                pairs: Sequence[tuple[str, str]], descriptor: str = "shot", seed: int = 0) -> list[float]:
+    """The unsupervised loss (weighted E1..E4) of a trained model on each pair, at full resolution.
+
+    Needs no ground truth, so it is what a user has to judge a map by; the correlation study
+    checks how well it ranks pairs by their true error.
+    """
+    import torch
+
+    from .train import load_model, load_shapes
+
+    model, _ = load_model(model_path)
+    names = sorted({s for pair in pairs for s in pair})
+    shapes = dict(zip(names, load_shapes([caches[n] for n in names], model.config.k_eig, descriptor,
+                                         model.config.in_dim, torch.device("cpu"))))
+    generator = torch.Generator().manual_seed(seed)
+    losses = []
+    with torch.no_grad():
+        for src, tgt in pairs:
+            batch = {}
+            for side, name in (("1", src), ("2", tgt)):
+                shape = shapes[name]
+                for key in ("feats", "evecs", "mass", "evals"):
+                    batch[f"{key}_{side}"] = getattr(shape, key)[None]
+            losses.append(float(model.loss(batch, generator=generator)["total"]))
+    return losses
+
+
+def _pair_errors(eval_dir: str | os.PathLike) -> dict[tuple[str, str], float]:
+    with open(Path(eval_dir) / "pairs.csv") as fh:
+        return {(r["source"], r["target"]): float(r["mean"]) for r in csv.DictReader(fh) if r["mean"] not in ("", "nan")}
+
+
 def correlation_report(out_png: str | os.PathLike, out_json: str | os.PathLike, train_log: str | os.PathLike,
-                       snapshot_evals: Mapping[int, str | os.PathLike], dataset: str, window: int = 20) -> dict[str, Any]:
-    """Unsupervised loss (training log, mean over the ``window`` steps before each snapshot) against the
-    true mean geodesic error of that snapshot: scatter plot and Pearson / Spearman coefficients."""
+                       snapshot_evals: Mapping[int, str | os.PathLike], dataset: str, window: int = 20,
+                       pair_loss: Mapping[tuple[str, str], float] | None = None) -> dict[str, Any]:
+    """Unsupervised loss against true geodesic error: over training, and (optionally) over test pairs.
+
+    Over training: the training log's loss (mean over the ``window`` steps before each snapshot)
+    against the true mean geodesic error of that snapshot. Over pairs (``pair_loss``, the final
+    model's loss per test pair, see :func:`pair_losses`): against each pair's mean error in the
+    last snapshot's evaluation. Scatter plots and Pearson (log loss) / Spearman coefficients.
+    """
     from scipy.stats import pearsonr, spearmanr
 
     log = np.genfromtxt(train_log, delimiter=",", names=True)
@@ -198,19 +237,42 @@ def correlation_report(out_png: str | os.PathLike, out_json: str | os.PathLike, 
         steps.append(int(step))
     if len(losses) < 3:
         raise ValueError(f"need at least 3 evaluated snapshots for a correlation, got {len(losses)}")
-    result = {"dataset": dataset, "steps": steps, "loss": losses, "geodesic_error": errors,
-              "pearson_r": float(pearsonr(np.log(losses), errors)[0]),
-              "spearman_rho": float(spearmanr(losses, errors)[0])}
+    result: dict[str, Any] = {"dataset": dataset, "steps": steps, "loss": losses, "geodesic_error": errors,
+                              "pearson_r": float(pearsonr(np.log(losses), errors)[0]),
+                              "spearman_rho": float(spearmanr(losses, errors)[0])}
+    per_pair = None
+    if pair_loss:
+        last_errors = _pair_errors(snapshot_evals[steps[-1]])
+        keys = [k for k in pair_loss if k in last_errors]
+        if len(keys) >= 3:
+            pl = np.array([pair_loss[k] for k in keys])
+            pe = np.array([last_errors[k] for k in keys])
+            per_pair = {"pairs": [list(k) for k in keys], "loss": pl.tolist(), "geodesic_error": pe.tolist(),
+                        "step": steps[-1], "pearson_r": float(pearsonr(np.log(pl), pe)[0]),
+                        "spearman_rho": float(spearmanr(pl, pe)[0])}
+            result["per_pair"] = per_pair
     Path(out_json).write_text(json.dumps(result, indent=2))
+
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(5, 3.8), dpi=120)
-    sc = ax.scatter(losses, errors, c=steps, cmap="viridis")
+    n_panels = 2 if per_pair else 1
+    fig, axes = plt.subplots(1, n_panels, figsize=(5.2 * n_panels, 3.9), dpi=120, squeeze=False)
+    ax = axes[0, 0]
+    # log10 on a linear axis: the losses span less than a decade, where log-axis labels fail
+    sc = ax.scatter(np.log10(losses), errors, c=steps, cmap="viridis")
     fig.colorbar(sc, ax=ax, label="training step")
-    ax.set_xscale("log")
-    ax.set_xlabel("unsupervised loss (E1..E4, weighted)")
     ax.set_ylabel("mean geodesic error (ground truth)")
-    ax.set_title(f"{dataset}: Pearson r(log loss, error) = {result['pearson_r']:.2f}")
-    ax.grid(alpha=0.3)
+    ax.set_title(f"over training: Pearson r = {result['pearson_r']:.2f}, Spearman = {result['spearman_rho']:.2f}",
+                 fontsize=9)
+    if per_pair:
+        ax2 = axes[0, 1]
+        ax2.scatter(np.log10(per_pair["loss"]), per_pair["geodesic_error"], s=12, alpha=0.7)
+        ax2.set_title(f"over test pairs (step {per_pair['step']}): Pearson r = {per_pair['pearson_r']:.2f}, "
+                      f"Spearman = {per_pair['spearman_rho']:.2f}", fontsize=9)
+        ax2.set_ylabel("pair's mean geodesic error")
+    for a in axes[0]:
+        a.set_xlabel("log10 unsupervised loss (E1..E4, weighted)")
+        a.grid(alpha=0.3)
+    fig.suptitle(f"{dataset}: unsupervised loss against the true error", fontsize=10)
     fig.tight_layout()
     fig.savefig(out_png)
     plt.close(fig)
@@ -277,4 +339,7 @@ def run_correlation_study(outputs: Any, caches: Mapping[str, str | os.PathLike],
         evaluate_method("surfmnet_sub", ckpt, {s: caches[s] for s in test_shapes}, geodesics, pairs, folder,
                         descriptor=train_config.descriptor, progress=False)
         evals[step] = folder
-    return correlation_report(outputs.png, outputs.json, outputs.log_csv, evals, dataset)
+    final = max(snapshots.glob("step_*.pt"))
+    losses = pair_losses(final, caches, pairs, descriptor=train_config.descriptor, seed=train_config.seed)
+    return correlation_report(outputs.png, outputs.json, outputs.log_csv, evals, dataset,
+                              pair_loss=dict(zip(map(tuple, pairs), losses)))

@@ -64,7 +64,14 @@ def test_correlation_of_a_loss_that_tracks_the_error(tmp_path):
         fh.write("step,seconds,total\n")
         fh.writelines(f"{s},{s * 0.1},{v}\n" for s, v in zip(steps, loss))
     evals = {s: _eval_dir(tmp_path, f"s{s}", 0.05 + 0.3 * np.exp(-s / 30)) for s in (20, 40, 60, 80, 100)}
-    result = correlation_report(tmp_path / "c.png", tmp_path / "c.json", log, evals, "toy")
+    # the last snapshot's per-pair errors, and per-pair losses in the reverse order of the errors
+    pairs = [("a", "b"), ("a", "c"), ("b", "c"), ("b", "d")]
+    with open(evals[100] / "pairs.csv", "w") as fh:
+        fh.write("source,target,mean,p95,max,seconds_test,seconds_post\n")
+        fh.writelines(f"{s},{t},{0.1 * (i + 1)},0,0,0,0\n" for i, (s, t) in enumerate(pairs))
+    pair_loss = {p: 10.0 ** (4 - i) for i, p in enumerate(pairs)}
+    result = correlation_report(tmp_path / "c.png", tmp_path / "c.json", log, evals, "toy", pair_loss=pair_loss)
     assert result["spearman_rho"] == pytest.approx(1.0)
     assert result["pearson_r"] > 0.9
+    assert result["per_pair"]["spearman_rho"] == pytest.approx(-1.0) and result["per_pair"]["step"] == 100
     assert json.loads((tmp_path / "c.json").read_text())["steps"] == [20, 40, 60, 80, 100]

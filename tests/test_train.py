@@ -140,3 +140,14 @@ def test_cli_match(dataset, tmp_path):
     bad = subprocess.run([sys.executable, "-m", "surfmnet.cli", "match", str(src), str(tmp_path / "nope.off"),
                           "--model", str(tmp_path / "m.pt"), "-o", str(out)], capture_output=True, text=True)
     assert bad.returncode == 1 and "nope.off: file does not exist" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_pair_loss_vanishes_on_a_shape_matched_to_itself(dataset, tmp_path):
+    from surfmnet.studies import pair_losses
+
+    _, caches, _ = dataset
+    model = SURFMNet(SurfmnetConfig(**MODEL, in_dim=352))
+    save_checkpoint(tmp_path / "m.pt", model, None, 0, quick_config())
+    same, other = pair_losses(tmp_path / "m.pt", caches, [("shape_000", "shape_000"), ("shape_000", "shape_003")])
+    # identical descriptors on both sides: C_12 = C_21 = I up to the solver's ridge, so E1..E4 ~ 0
+    assert same < 1e-3 * other and other > 0
