@@ -52,6 +52,10 @@ evaluate:
   icp_iters: 10
   zoomout: {k_final: 120, step: 5}   # ZoomOut (`<method>_zo`) from the model's K up to k_final
   fmap_basic_iters: 50               # L-BFGS iterations of Fmap Basic / Fmap Ours Opt
+  # basis size of Fmap Basic / Fmap Ours Opt (null: the training preset's K). They train nothing, so
+  # the CPU preset's K = 30 is no saving for them; 120 is the paper's K (FAUST_r: fmap_basic 92.5 mean
+  # error at K = 30, see the README for K = 120)
+  fmap_k: 120
   curve_max: 0.25
 
 # Opt-in studies: snakemake --cores 2 results/studies/<dataset>/{ablation.md,k_sensitivity.png,correlation.png,texture}

@@ -177,7 +177,8 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
     ----------
     method : see :func:`parse_method`
     model_path : checkpoint of the method's network (None for ``fmap_basic``)
-    k_eig : basis size for methods without a network (others use the checkpoint's)
+    k_eig : basis size of ``fmap_basic`` and of the ``fmap_ours_opt_*`` optimisation (the
+        methods that solve for the map; the network's own maps use the checkpoint's K)
     zoomout_k, zoomout_step : final basis size (default: all stored) and step of ZoomOut (``_zo``)
     fmap_basic_iters : L-BFGS iterations of the Fmap Basic optimisation (``fmap_*``)
 
@@ -198,6 +199,8 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
         k, eps, in_dim = model.config.k_eig, model.config.fmap_eps, model.config.in_dim
     else:
         k, eps, in_dim = k_eig, 1e-6, None
+    if spec["optimise"]:
+        k = k_eig  # the optimisation needs no trained basis size: any K works on per-vertex descriptors
     shapes = load_test_shapes(cache_paths, k, descriptor, in_dim)
 
     t0 = time.perf_counter()
@@ -272,6 +275,7 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
              pairs=np.asarray([f"{a}__{b}" for a, b in evaluated_pairs], dtype=str))
     timing = {
         "method": method, "device": str(dev), "device_name": describe_device(dev), "n_pairs": len(rows), "n_evaluated": len(evaluated_pairs),
+        "k_eig": int(k),
         "descriptor_seconds_per_shape": descriptor_seconds,
         "test_seconds_per_pair": float(np.mean([r["seconds_test"] for r in rows])) if rows else 0.0,
         "post_seconds_per_pair": float(np.mean([r["seconds_post"] for r in rows])) if rows else 0.0,

@@ -151,3 +151,17 @@ def test_pair_loss_vanishes_on_a_shape_matched_to_itself(dataset, tmp_path):
     same, other = pair_losses(tmp_path / "m.pt", caches, [("shape_000", "shape_000"), ("shape_000", "shape_003")])
     # identical descriptors on both sides: C_12 = C_21 = I up to the solver's ridge, so E1..E4 ~ 0
     assert same < 1e-3 * other and other > 0
+
+
+def test_optimised_maps_use_their_own_basis_size(dataset, tmp_path):
+    import json
+
+    _, caches, geodesics = dataset
+    model = SURFMNet(SurfmnetConfig(**MODEL, in_dim=352))
+    save_checkpoint(tmp_path / "m.pt", model, None, 0, quick_config())
+    test_caches = {n: caches[n] for n in TEST}
+    for method, k, expected in [("surfmnet_sub", 20, 30), ("fmap_ours_opt_sub", 20, 20), ("fmap_basic", 25, 25)]:
+        out = tmp_path / method
+        evaluate_method(method, None if method == "fmap_basic" else tmp_path / "m.pt", test_caches, geodesics,
+                        [TEST], out, k_eig=k, fmap_basic_iters=3, progress=False)
+        assert json.loads((out / "timing.json").read_text())["k_eig"] == expected, method

@@ -30,6 +30,7 @@ def small_config(**overrides) -> dict:
     config["evaluate"]["methods"] = ["surfmnet_sub", "surfmnet_sub_icp", "surfmnet_all", "surfmnet_all_zo",
                                      "fmap_basic", "fmap_ours_opt_all"]
     config["evaluate"]["fmap_basic_iters"] = 10
+    config["evaluate"]["fmap_k"] = None  # the preset's K: the small caches hold 40 eigenfunctions
     for key, value in overrides.items():
         config[key] = value
     return config

@@ -98,6 +98,17 @@ def preset(wildcards):
     return _named_preset(dataset_of(wildcards).preset or config["train"]["preset"], "train.preset")
 
 
+def optimisation_k(wildcards):
+    """Basis size of the fmap_* optimisation (`evaluate.fmap_k`, else the preset's K).
+
+    Other methods read K from their checkpoint; they get the preset's K, unused, as before.
+    """
+    fmap_k = config["evaluate"].get("fmap_k")
+    if fmap_k and parse_method(wildcards.method)["optimise"]:
+        return fmap_k
+    return preset(wildcards).get("k_eig", config["model"]["k_eig"])
+
+
 def study_preset(wildcards):
     """The preset study variants train with: `studies.preset`, else the dataset's own."""
     name = config["studies"].get("preset")

@@ -15,7 +15,7 @@ rule evaluate:
         icp_iters=config["evaluate"]["icp_iters"],
         zoomout=config["evaluate"]["zoomout"],
         fmap_basic_iters=config["evaluate"]["fmap_basic_iters"],
-        k_eig=lambda w: preset(w).get("k_eig", config["model"]["k_eig"]),
+        k_eig=lambda w: optimisation_k(w),
         descriptor=config["train"]["descriptor"],
         device=config["train"].get("device", "auto"),
     conda:

@@ -100,6 +100,7 @@ properties:
           k_final: {type: integer, minimum: 2}
           step: {type: integer, minimum: 1}
       fmap_basic_iters: {type: integer, minimum: 1}
+      fmap_k: {type: [integer, "null"], minimum: 2}
       curve_max: {type: number, exclusiveMinimum: 0}
   studies:
     type: object
