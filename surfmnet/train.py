@@ -141,8 +141,13 @@ def sample_batch(shapes: Sequence[ShapeTensors], batch_size: int, n_samples: int
 
 def save_checkpoint(path: str | os.PathLike, model: SURFMNet, optimizer: torch.optim.Optimizer | None,
                     step: int, train_config: TrainConfig, generator: torch.Generator | None = None,
-                    extra: dict[str, Any] | None = None) -> None:
-    """Atomically write a checkpoint that carries its configs (loadable with ``weights_only=True``)."""
+                    extra: dict[str, Any] | None = None, training_log: dict[str, Any] | None = None) -> None:
+    """Atomically write a checkpoint that carries its configs (loadable with ``weights_only=True``).
+
+    ``training_log`` (rolling checkpoints): ``{"rows": [[step, seconds, ...], ...], "elapsed": s}``,
+    the log up to ``step``, so a resumed run rebuilds its log even when the file is gone
+    (Snakemake deletes the outputs of an interrupted job, the log among them).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {
@@ -153,6 +158,8 @@ def save_checkpoint(path: str | os.PathLike, model: SURFMNet, optimizer: torch.o
         "step": step,
         "extra": extra or {},
     }
+    if training_log is not None:
+        state["training_log"] = training_log
     if optimizer is not None:
         state["optimizer"] = optimizer.state_dict()
     if generator is not None:
@@ -276,12 +283,19 @@ def run_steps(step_loss: Callable[[], dict[str, torch.Tensor]], model: SURFMNet,
     resume = Path(resume_path) if resume_path else None
     if resume is not None and resume.exists():
         start = resume_from(resume, model, optimizer, generator, train_config, expected_extra=checkpoint_extra)
-    if start == 0 or not log_csv.exists():
-        log_csv.parent.mkdir(parents=True, exist_ok=True)
-        with open(log_csv, "w", newline="") as fh:
-            csv.writer(fh).writerow(["step", "seconds", *columns])
-    else:
-        truncate_log(log_csv, start)
+    rows: list[list[str]] = []  # the whole log so far, carried by each rolling checkpoint
+    elapsed = 0.0
+    if start > 0:
+        saved = load_checkpoint(resume).get("training_log") or {}
+        rows = [list(r) for r in saved.get("rows", [])]
+        elapsed = float(saved.get("elapsed", 0.0))
+        if not rows and log_csv.exists():  # a checkpoint from before logs were carried
+            truncate_log(log_csv, start)
+            with open(log_csv) as fh:
+                rows = list(csv.reader(fh))[1:]
+    log_csv.parent.mkdir(parents=True, exist_ok=True)
+    with open(log_csv, "w", newline="") as fh:
+        csv.writer(fh).writerows([["step", "seconds", *columns], *rows])
 
     logger.info("%s: steps %d..%d", desc, start + 1, train_config.n_steps)
     model.train()
@@ -290,7 +304,7 @@ def run_steps(step_loss: Callable[[], dict[str, torch.Tensor]], model: SURFMNet,
         from tqdm import tqdm
 
         bar = tqdm(total=train_config.n_steps, initial=start, desc=desc, unit="step", mininterval=2.0)
-    t0 = time.perf_counter()
+    t0 = time.perf_counter() - elapsed  # seconds in the log count the whole training, across resumes
     last: dict[str, float] = {}
     with open(log_csv, "a", newline="") as fh:
         writer = csv.writer(fh)
@@ -302,7 +316,8 @@ def run_steps(step_loss: Callable[[], dict[str, torch.Tensor]], model: SURFMNet,
             last = {k: float(out[k].detach()) for k in columns}
             if not np.isfinite(last[objective]):
                 raise FloatingPointError(f"{desc} diverged at step {step}: loss {last}")
-            writer.writerow([step, f"{time.perf_counter() - t0:.3f}", *(f"{last[k]:.6g}" for k in columns)])
+            rows.append([str(step), f"{time.perf_counter() - t0:.3f}", *(f"{last[k]:.6g}" for k in columns)])
+            writer.writerow(rows[-1])
             if step % 10 == 0:
                 fh.flush()  # the log is readable while training runs
             if bar is not None:
@@ -310,7 +325,8 @@ def run_steps(step_loss: Callable[[], dict[str, torch.Tensor]], model: SURFMNet,
                 bar.set_postfix({k: f"{v:.3g}" for k, v in last.items()}, refresh=False)
             if resume is not None and (step % train_config.checkpoint_every == 0 or step == train_config.n_steps):
                 fh.flush()
-                save_checkpoint(resume, model, optimizer, step, train_config, generator, extra=checkpoint_extra)
+                save_checkpoint(resume, model, optimizer, step, train_config, generator, extra=checkpoint_extra,
+                                training_log={"rows": rows, "elapsed": time.perf_counter() - t0})
             if snapshot_dir is not None and snapshot_every and step % snapshot_every == 0:
                 save_checkpoint(Path(snapshot_dir) / f"step_{step:06d}.pt", model, None, step, train_config)
     if bar is not None:

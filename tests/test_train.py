@@ -94,6 +94,7 @@ def test_same_seed_gives_identical_maps_and_interrupted_training_resumes_exactly
         train(paths, tmp_path / "b.pt", tmp_path / "b.csv", cfg, quick_config(n_steps=25),
               resume_path=tmp_path / "resume.pt", progress=False)
     assert not (tmp_path / "b.pt").exists() and (tmp_path / "resume.pt").exists()
+    (tmp_path / "b.csv").unlink()  # Snakemake deletes an interrupted job's outputs, the log among them
     monkeypatch.setattr(train_module, "sample_batch", real)
     train(paths, tmp_path / "b.pt", tmp_path / "b.csv", cfg, quick_config(n_steps=25),
           resume_path=tmp_path / "resume.pt", progress=False)
@@ -102,8 +103,11 @@ def test_same_seed_gives_identical_maps_and_interrupted_training_resumes_exactly
     model_b, _ = load_model(tmp_path / "b.pt")
     for (name, pa), pb in zip(model_a.state_dict().items(), model_b.state_dict().values()):
         assert torch.equal(pa, pb), name
-    steps = np.genfromtxt(tmp_path / "b.csv", delimiter=",", names=True)["step"]
-    np.testing.assert_array_equal(steps, np.arange(1, 26))  # no step lost or logged twice
+    log = np.genfromtxt(tmp_path / "b.csv", delimiter=",", names=True)
+    np.testing.assert_array_equal(log["step"], np.arange(1, 26))  # no step lost or logged twice
+    assert np.all(np.diff(log["seconds"]) >= 0)  # one clock across the interruption
+    log_a = np.genfromtxt(tmp_path / "a.csv", delimiter=",", names=True)
+    np.testing.assert_array_equal(log["total"], log_a["total"])
 
     for tag in ("a", "b"):
         evaluate_method("surfmnet_all", tmp_path / f"{tag}.pt", {n: caches[n] for n in TEST}, geodesics, [TEST],
