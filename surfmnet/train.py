@@ -197,40 +197,40 @@ def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> t
 
 
 def resume_from(path: Path, model: SURFMNet, optimizer: torch.optim.Optimizer, generator: torch.Generator,
-                train_config: TrainConfig, expected_extra: dict[str, Any] | None = None) -> int:
-    """Load a compatible rolling checkpoint into model, optimizer and generator; return its step.
+                train_config: TrainConfig, expected_extra: dict[str, Any] | None = None) -> tuple[int, dict[str, Any]]:
+    """Load a compatible rolling checkpoint into model, optimizer and generator.
 
-    Returns 0 (start from scratch, with a warning) when the checkpoint was written with another
-    model or training config, or lacks the ``expected_extra`` entries (e.g. another method).
+    Returns its step and its ``training_log`` (see :func:`save_checkpoint`; empty in older
+    checkpoints), or ``(0, {})`` (start from scratch, with a warning) when the checkpoint was
+    written with another model or training config, or lacks the ``expected_extra`` entries
+    (e.g. another method).
     """
     state = load_checkpoint(path)
     extra = state.get("extra") or {}
     if any(extra.get(k) != v for k, v in (expected_extra or {}).items()):
         logger.warning("resume checkpoint %s is from another method (%s); starting from scratch", path, extra)
-        return 0
+        return 0, {}
     if state["model_config"] != model.config.to_dict():
         logger.warning("resume checkpoint %s has another model config; starting from scratch", path)
-        return 0
+        return 0, {}
     saved = {k: v for k, v in dict(state["train_config"]).items() if k != "device"}
     if saved != {k: v for k, v in asdict(train_config).items() if k != "device"}:
         logger.warning("resume checkpoint %s has another training config; starting from scratch", path)
-        return 0
+        return 0, {}
     model.load_state_dict(state["state_dict"])
     optimizer.load_state_dict(state["optimizer"])
     generator.set_state(state["generator"])
     logger.info("resuming from %s at step %d", path, state["step"])
-    return int(state["step"])
+    return int(state["step"]), dict(state.get("training_log") or {})
 
 
-def truncate_log(log_csv: Path, step: int) -> None:
-    """Keep the header and the rows up to ``step`` (rows after the checkpoint are redone)."""
+def log_rows_up_to(log_csv: Path, step: int) -> list[list[str]]:
+    """The rows of an existing log up to ``step`` (rows after the checkpoint are redone)."""
     if not log_csv.exists():
-        return
+        return []
     with open(log_csv) as fh:
-        rows = list(csv.reader(fh))
-    kept = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) <= step]
-    with open(log_csv, "w", newline="") as fh:
-        csv.writer(fh).writerows(kept)
+        rows = list(csv.reader(fh))[1:]
+    return [r for r in rows if r and int(r[0]) <= step]
 
 
 def setup_training(cache_paths: Sequence[str | os.PathLike], model_config: SurfmnetConfig,
@@ -279,20 +279,14 @@ def run_steps(step_loss: Callable[[], dict[str, torch.Tensor]], model: SURFMNet,
     start : the step the loop resumed from (0: from scratch)
     """
     log_csv = Path(log_csv)
-    start = 0
+    start, saved = 0, {}
     resume = Path(resume_path) if resume_path else None
     if resume is not None and resume.exists():
-        start = resume_from(resume, model, optimizer, generator, train_config, expected_extra=checkpoint_extra)
-    rows: list[list[str]] = []  # the whole log so far, carried by each rolling checkpoint
-    elapsed = 0.0
-    if start > 0:
-        saved = load_checkpoint(resume).get("training_log") or {}
-        rows = [list(r) for r in saved.get("rows", [])]
-        elapsed = float(saved.get("elapsed", 0.0))
-        if not rows and log_csv.exists():  # a checkpoint from before logs were carried
-            truncate_log(log_csv, start)
-            with open(log_csv) as fh:
-                rows = list(csv.reader(fh))[1:]
+        start, saved = resume_from(resume, model, optimizer, generator, train_config,
+                                   expected_extra=checkpoint_extra)
+    # the whole log so far, carried by each rolling checkpoint (older checkpoints: the file's rows)
+    rows = [list(r) for r in saved.get("rows", [])] or (log_rows_up_to(log_csv, start) if start else [])
+    elapsed = float(saved.get("elapsed", 0.0))
     log_csv.parent.mkdir(parents=True, exist_ok=True)
     with open(log_csv, "w", newline="") as fh:
         csv.writer(fh).writerows([["step", "seconds", *columns], *rows])
