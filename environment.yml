@@ -1,29 +1,33 @@
 # conda env create -f environment.yml && conda activate surfmnet
-# Matches pyproject.toml. For a GPU, replace `cpuonly` by `pytorch-cuda` / a CUDA build of pytorch.
+# The same packages, floors and ceilings as pyproject.toml. pytorch is conda-forge's CPU build
+# (`*=cpu*`); for a CUDA GPU use `pytorch=*=cuda*` instead. snakemake and its SLURM executor plugin
+# come from bioconda, everything else from conda-forge; packages that conda-forge does not carry
+# reliably come from PyPI.
 name: surfmnet
 channels:
   - conda-forge
   - bioconda
+  - nodefaults
 dependencies:
   - python=3.11
-  - numpy>=1.24
-  - scipy>=1.10
-  - pytorch>=2.1
-  - cpuonly
-  - trimesh>=4.0
-  - h5py>=3.8
-  - matplotlib>=3.7
-  - tqdm>=4.60
-  - pyyaml>=6.0
-  - jsonschema>=4.0
-  - snakemake>=8.0
-  - snakemake-executor-plugin-slurm
-  - pytest>=7
+  - numpy>=1.24,<3
+  - scipy>=1.10,<2
+  - "pytorch >=2.1,<3 cpu*"
+  - trimesh>=4.0,<6
+  - h5py>=3.8,<4
+  - matplotlib-base>=3.7,<4
+  - tqdm>=4.60,<5
+  - pyyaml>=6.0,<7
+  - jsonschema>=4.0,<5
+  - snakemake>=8.0,<10
+  - snakemake-executor-plugin-slurm>=0.10,<3
+  - pytest>=7,<10
+  - ruff=0.17.7
+  - snakefmt=2.1.0
   - pip
   - pip:
-      # not (or not reliably) on conda-forge
       - pymeshlab>=2023.12
-      - potpourri3d>=1.0
-      - robust-laplacian>=0.2.7
-      - pyfmaps>=1.0
+      - potpourri3d>=1.0,<2
+      - robust-laplacian>=0.2.7,<2
+      - pyfmaps>=1.0,<2
       - -e .

@@ -1,7 +1,7 @@
-"""Training throughput: seconds per step and achieved FLOP/s of the descriptor network,
-against this machine's own matrix-multiply FLOP/s measured in the same run.
+"""Training throughput per precision: seconds per step and achieved FLOP/s of the descriptor
+network, against this machine's own matrix-multiply FLOP/s for the same dtype, measured in the run.
 
-    python benchmarks/bench_train.py [--preset cpu] [--steps 20] [--activation elu]
+    python benchmarks/bench_train.py [--preset cpu] [--steps 20] [--precision float32 bf16] [--compile]
 
 Uses FAUST_r-sized random inputs (V=5000, D=352, K of the preset): the timings do not depend on
 the values. FLOPs of the network: 2 linear layers per residual block, 2*N*D^2 each
@@ -18,14 +18,14 @@ import torch
 import yaml
 
 from surfmnet.model import SURFMNet
-from surfmnet.train import ShapeTensors, configs_from_workflow, sample_batch
+from surfmnet.train import PRECISIONS, ShapeTensors, configs_from_workflow, sample_batch
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-def matmul_flops(n: int, d: int, repeats: int = 20) -> float:
-    """Achieved FLOP/s of (n, d) @ (d, d) float32 matmuls, the network's own shape."""
-    a, w = torch.randn(n, d), torch.randn(d, d)
+def matmul_flops(n: int, d: int, dtype: torch.dtype = torch.float32, repeats: int = 20) -> float:
+    """Achieved FLOP/s of (n, d) @ (d, d) matmuls in ``dtype``, the network's own shape."""
+    a, w = torch.randn(n, d, dtype=dtype), torch.randn(d, d, dtype=dtype)
     for _ in range(3):
         a @ w
     t = time.perf_counter()
@@ -34,64 +34,73 @@ def matmul_flops(n: int, d: int, repeats: int = 20) -> float:
     return 2 * n * d * d * repeats / (time.perf_counter() - t)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--preset", default="cpu")
-    parser.add_argument("--steps", type=int, default=20)
-    parser.add_argument("--activation", default=None, help="override model.activation (elu | relu_bn)")
-    parser.add_argument("--threads", type=int, default=torch.get_num_threads())
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    config = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
-    preset = config["presets"][args.preset]
-    overrides = {"activation": args.activation} if args.activation else {}
-    cfg, _ = configs_from_workflow(config["model"], preset, 0, "shot", "cpu", overrides=overrides)
-    V, K, D = 5000, 150, cfg.in_dim
-    g = torch.Generator().manual_seed(0)
+def synthetic_shapes(V: int, K: int, D: int, g: torch.Generator) -> list[ShapeTensors]:
     shapes = []
     for i in range(4):
         evecs = torch.linalg.qr(torch.randn(V, K, generator=g))[0] * (V ** 0.5)
         shapes.append(ShapeTensors(f"s{i}", torch.rand(V, D, generator=g), evecs, torch.full((V,), 1.0 / V),
                                    torch.linspace(0, 500, K)))
-    model = SURFMNet(cfg)
-    opt = torch.optim.Adam(model.parameters(), lr=preset["lr"])
-    B, n = preset["batch_size"], preset["n_samples"]
-    N = 2 * B * n  # points through the network per step
+    return shapes
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--preset", default="cpu")
+    parser.add_argument("--steps", type=int, default=20)
+    parser.add_argument("--precision", nargs="+", default=["float32", "bf16"], choices=sorted(PRECISIONS))
+    parser.add_argument("--compile", action="store_true", help="also time torch.compile of the network")
+    parser.add_argument("--threads", type=int, default=torch.get_num_threads())
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    config = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+    preset = dict(config["presets"][args.preset], name=args.preset)
+    cfg, tcfg = configs_from_workflow(config["model"], preset, 0, "shot", "cpu")
+    V, K, D = 5000, 150, cfg.in_dim
+    g = torch.Generator().manual_seed(0)
+    shapes = synthetic_shapes(V, K, D, g)
+    B, n = tcfg.batch_size, tcfg.n_samples
+    N = 2 * B * (n or V)  # points through the network per step
     flops_net = 3 * cfg.n_blocks * 2 * (2 * N * D * D)
-
-    def step(net_only: bool) -> None:
-        batch = sample_batch(shapes, B, n, g)
-        if net_only:
-            out = model.net(torch.cat([batch["feats_1"], batch["feats_2"]]))
-            out.square().mean().backward()
-        else:
-            loss = model.loss(batch, generator=g)["total"]
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-
-    for net_only in (False, True):
-        for _ in range(3):
-            step(net_only)
-    t = time.perf_counter()
-    for _ in range(args.steps):
-        step(False)
-    per_step = (time.perf_counter() - t) / args.steps
-    t = time.perf_counter()
-    for _ in range(args.steps):
-        step(True)
-    per_net = (time.perf_counter() - t) / args.steps
-    mm = matmul_flops(N, D)
-    achieved = flops_net / per_net
-    print(f"threads {torch.get_num_threads()}, preset {args.preset}: batch {B} pairs x {n} vertices, "
+    print(f"threads {torch.get_num_threads()}, preset {args.preset}: batch {B} pairs x {n or V} vertices, "
           f"K={cfg.k_eig}, D={D}, activation {cfg.activation}")
-    print(f"full training step:            {per_step:.3f} s/step  ({args.preset} preset, {preset['n_steps']} steps "
-          f"-> {per_step * preset['n_steps'] / 60:.1f} min)")
-    print(f"descriptor network fwd+bwd:    {per_net:.3f} s/step, {flops_net / 1e9:.1f} GFLOP -> "
-          f"{achieved / 1e9:.1f} GFLOP/s")
-    print(f"matmul ({N}x{D} @ {D}x{D}):    {mm / 1e9:.1f} GFLOP/s")
-    print(f"network efficiency vs matmul:  {100 * achieved / mm:.0f}%  (goal >= 70%)")
-    print(f"network share of the step:     {100 * per_net / per_step:.0f}%")
+    variants = [(p, False) for p in args.precision] + ([(p, True) for p in args.precision] if args.compile else [])
+    for precision, compiled in variants:
+        model = SURFMNet(cfg)
+        model.autocast_dtype = PRECISIONS[precision]
+        if compiled:
+            model.net = torch.compile(model.net)
+        opt = torch.optim.Adam(model.parameters(), lr=tcfg.lr)
+
+        def step(net_only: bool) -> None:
+            batch = sample_batch(shapes, B, n, g)
+            if net_only:
+                out = model.descriptors(torch.cat([batch["feats_1"], batch["feats_2"]]))
+                out.square().mean().backward()
+            else:
+                loss = model.loss(batch, generator=g)["total"]
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+
+        for net_only in (False, True):
+            for _ in range(3):
+                step(net_only)
+        t = time.perf_counter()
+        for _ in range(args.steps):
+            step(False)
+        per_step = (time.perf_counter() - t) / args.steps
+        t = time.perf_counter()
+        for _ in range(args.steps):
+            step(True)
+        per_net = (time.perf_counter() - t) / args.steps
+        mm = matmul_flops(N, D, PRECISIONS[precision] or torch.float32)
+        achieved = flops_net / per_net
+        name = precision + (" + torch.compile" if compiled else "")
+        print(f"[{name}] full training step:         {per_step:.3f} s/step ({preset['n_steps']} steps -> "
+              f"{per_step * preset['n_steps'] / 60:.1f} min)")
+        print(f"[{name}] descriptor network fwd+bwd: {per_net:.3f} s/step, {flops_net / 1e9:.1f} GFLOP -> "
+              f"{achieved / 1e9:.1f} GFLOP/s; matmul {N}x{D} @ {D}x{D} in this dtype: {mm / 1e9:.1f} GFLOP/s "
+              f"({100 * achieved / mm:.0f}% of it); network share of the step {100 * per_net / per_step:.0f}%")
 
 
 if __name__ == "__main__":

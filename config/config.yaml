@@ -26,13 +26,11 @@ train:
   seed: 0
   descriptor: shot          # shot | wks | hks: input descriptors of the network
 
-# Training schedules. `paper` is the published one (meant for a GPU); `cpu` fits the
-# FAUST_r training in about 10 minutes on a 2-core laptop; `smoke` is for tests.
+# Training schedules (any `model` field may be overridden per preset). `paper` is the published
+# one (meant for a GPU); `cpu` is chosen by the training study (README, "Choosing the CPU preset");
+# `quick` is for studies and the synthetic main job; `smoke` is for tests.
 presets:
   paper: {batch_size: 10, n_steps: 10000, lr: 1.0e-3, n_samples: 1500, checkpoint_every: 500}
-  # cpu: K=30 instead of 120 — at a 10-minute budget the 120-function map is far from converged
-  # (FAUST_r, 30 test pairs: K=120 x 400 steps 0.315 mean error; K=30 x 200 steps 0.199); ZoomOut
-  # (`<method>_zo`) then brings the map to K=120.
   cpu:   {batch_size: 4, n_steps: 1000, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 100}
   quick: {batch_size: 4, n_steps: 250, lr: 1.0e-3, n_samples: 600, k_eig: 30, checkpoint_every: 50}
   smoke: {batch_size: 2, n_steps: 60, lr: 1.0e-3, n_samples: 500, checkpoint_every: 20}
@@ -68,6 +66,24 @@ studies:
   k_values: [20, 30, 50, 80, 100, 120, 150]
   correlation: {snapshot_every: 25}
   texture: {n_pairs: 3, methods: [surfmnet_sub, surfmnet_all, surfmnet_all_zo, fmap_basic]}
+  # results/studies/<d>/training.md: variants of the loss conventions, initialisation and schedule,
+  # each trained for `seconds` of wall-clock time from `preset` (null: the dataset's) and evaluated
+  # on the first `n_pairs` test pairs; each entry overrides model / preset fields
+  training:
+    seconds: 300
+    n_pairs: 15
+    snapshots: 4
+    preset: null
+    variants:
+      paper_reading: {}                                    # all four terms, raw eigenvalues, V/n-rescaled E4
+      e4_off: {enabled: [true, true, true, false]}         # the released code's loss
+      balanced: &balanced                                  # E4 off, E3 on lambda/lambda_K, identity start
+        {enabled: [true, true, true, false], e3_evals: normalised, weights: [1.0e+3, 1.0e+3, 1.0e+3, 1.0e+5],
+         zero_init: true}
+      balanced_e4_authors: {<<: *balanced, enabled: [true, true, true, true], e4_scale: authors}
+      balanced_relu_bn: {<<: *balanced, activation: relu_bn}
+      balanced_all_vertices: {<<: *balanced, n_samples: 0, batch_size: 1}
+      balanced_bf16: {<<: *balanced, precision: bf16}
 
 datasets:
   synthetic:

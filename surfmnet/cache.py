@@ -26,13 +26,14 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 import h5py
 import numpy as np
 
-from .mesh import InputError
+from .errors import InputError
 
 FORMAT_VERSION = 1
 CACHE_DATASETS = ("verts", "faces", "mass", "evals", "evecs", "shot", "wks", "hks")
@@ -138,7 +139,7 @@ def read_cache(path: str | os.PathLike, names: Iterable[str] = CACHE_DATASETS, k
         have = data["evecs"].shape[1]
         if have < k:
             raise InputError(path, f"cache holds {have} eigenfunctions but {k} are needed; "
-                             "raise `spectral.k` and re-run preprocessing")
+                             "raise `preprocess.k_eig` and re-run preprocessing")
         data["evecs"] = data["evecs"][:, :k]
         data["evals"] = data["evals"][:k]
     if descriptor is not None and descriptor_dim is not None:

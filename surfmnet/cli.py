@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from .mesh import InputError
+from .errors import InputError
 
 logger = logging.getLogger(__name__)
 

@@ -21,28 +21,24 @@ import csv
 import json
 import logging
 import os
-import re
 import time
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 import torch
 
 from .cache import read_cache, read_h5
+from .errors import InputError
 from .fmap import fmap_basic, icp_refine, p2p_from_fmap, zoomout
-from .mesh import InputError
+from .methods import parse_method
+from .metrics import geodesic_error, summarise_errors
 from .model import project, solve_fmap
 from .train import describe_device, load_model, pick_device
 
 logger = logging.getLogger(__name__)
-
-#: ``<base>[_icp|_zo]``; bases: surfmnet_<sub|all>, fmap_ours_opt_<sub|all> (Fmap Basic on the
-#: learned descriptors), fmap_basic (no network), fmnet (supervised FMNet)
-METHOD_RE = re.compile(r"^(?P<base>surfmnet_(?P<s1>sub|all)|fmap_ours_opt_(?P<s2>sub|all)|fmap_basic|fmnet)"
-                       r"(?P<refine>_icp|_zo)?$")
-
 
 @dataclass
 class TestShape:
@@ -55,55 +51,6 @@ class TestShape:
     corres: np.ndarray | None  # (N,) ground-truth vertex of each template point
     learned: np.ndarray | None = None  # (V, D) network output
     evals: np.ndarray | None = None    # (K,)
-
-
-def parse_method(method: str) -> dict[str, Any]:
-    """Split a method name into its parts.
-
-    Returns
-    -------
-    dict with ``base`` (e.g. "surfmnet_sub"), ``model`` (checkpoint stem it needs, or None),
-    ``setting`` ("sub"/"all"/None), ``optimise`` (Fmap Basic-style optimisation of C),
-    ``refine`` (None, "icp" or "zo") and, for compatibility, ``icp`` (bool).
-    """
-    m = METHOD_RE.match(method)
-    if not m:
-        raise ValueError(f"unknown method {method!r}; expected <surfmnet_sub|surfmnet_all|fmap_ours_opt_sub|"
-                         f"fmap_ours_opt_all|fmap_basic|fmnet>[_icp|_zo]")
-    base = m.group("base")
-    setting = m.group("s1") or m.group("s2")
-    model = f"surfmnet_{setting}" if setting else ("fmnet" if base == "fmnet" else None)
-    refine = (m.group("refine") or "").lstrip("_") or None
-    return {"base": base, "model": model, "setting": setting, "optimise": base.startswith("fmap_"),
-            "refine": refine, "icp": refine == "icp"}
-
-
-def geodesic_error(dist_2: np.ndarray, p2p_12: np.ndarray, corres_1: np.ndarray, corres_2: np.ndarray,
-                   area_2: float = 1.0) -> np.ndarray:
-    """Per-point geodesic error of a map, in units of sqrt(target area).
-
-    Parameters
-    ----------
-    dist_2 : (V2, V2) float, geodesic distances on the target
-    p2p_12 : (V1,) int, target vertex for each source vertex
-    corres_1, corres_2 : (N,) int, ground truth: template point i is vertex corres_1[i]
-        on the source and corres_2[i] on the target
-    area_2 : target surface area (in the units of ``dist_2``)
-
-    Returns
-    -------
-    errors : (N,) float64
-    """
-    if len(corres_1) != len(corres_2):
-        raise ValueError(f"ground truth lengths differ: {len(corres_1)} vs {len(corres_2)}")
-    predicted = np.asarray(p2p_12)[np.asarray(corres_1)]
-    return np.asarray(dist_2[predicted, np.asarray(corres_2)], dtype=np.float64) / np.sqrt(area_2)
-
-
-def summarise_errors(errors: np.ndarray) -> dict[str, float]:
-    """Mean, 95th percentile and maximum."""
-    errors = np.asarray(errors, dtype=np.float64)
-    return {"mean": float(errors.mean()), "p95": float(np.percentile(errors, 95)), "max": float(errors.max())}
 
 
 def load_test_shapes(cache_paths: dict[str, str | os.PathLike], k: int, descriptor: str, in_dim: int) -> dict[str, TestShape]:
@@ -274,7 +221,8 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
              offsets=np.asarray(offsets, dtype=np.int64),
              pairs=np.asarray([f"{a}__{b}" for a, b in evaluated_pairs], dtype=str))
     timing = {
-        "method": method, "device": str(dev), "device_name": describe_device(dev), "n_pairs": len(rows), "n_evaluated": len(evaluated_pairs),
+        "method": method, "device": str(dev), "device_name": describe_device(dev), "n_pairs": len(rows),
+        "n_evaluated": len(evaluated_pairs),
         "k_eig": int(k),
         "descriptor_seconds_per_shape": descriptor_seconds,
         "test_seconds_per_pair": float(np.mean([r["seconds_test"] for r in rows])) if rows else 0.0,

@@ -13,7 +13,7 @@ Conventions (as :mod:`surfmnet.model` and pyFM / Ovsjanikov et al. 2012):
 from __future__ import annotations
 
 import logging
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import scipy.linalg
@@ -200,9 +200,13 @@ def icp_refine(
     K2, K1 = _check_fmap(C, evecs_1, evecs_2)
     evecs_1 = np.asarray(evecs_1, dtype=np.float64)[:, :K1]
     evecs_2 = np.asarray(evecs_2, dtype=np.float64)[:, :K2]
+    # Phi_2^+ once: each iteration's functional map is then one (K2, V2) @ (V2, K1) product
+    # (the least-squares solve of fmap_from_p2p, factorised once instead of n_iters times)
+    pinv_2 = None if mass_2 is not None else scipy.linalg.pinv(evecs_2)
     for it in range(n_iters):
         p2p = p2p_from_fmap(C, evecs_1, evecs_2)
-        U, _, Vt = scipy.linalg.svd(fmap_from_p2p(p2p, evecs_1, evecs_2, mass_2))
+        C_p2p = fmap_from_p2p(p2p, evecs_1, evecs_2, mass_2) if pinv_2 is None else pinv_2 @ evecs_1[p2p]
+        U, _, Vt = scipy.linalg.svd(C_p2p)
         C_new = U @ np.eye(K2, K1) @ Vt
         logger.debug("icp iter %d: |dC|_max = %.3e", it, np.abs(C_new - C).max())
         C = C_new

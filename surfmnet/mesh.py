@@ -21,18 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import InputError
+
 logger = logging.getLogger(__name__)
 
 MESH_EXTENSIONS = (".off", ".ply", ".obj")
-
-
-class InputError(ValueError):
-    """A user-supplied file is unusable. ``str(err)`` is ``"<path>: <problem>"``."""
-
-    def __init__(self, path: str | os.PathLike, problem: str):
-        self.path = str(path)
-        self.problem = problem
-        super().__init__(f"{self.path}: {problem}")
 
 
 @dataclass
@@ -122,7 +115,15 @@ def _read_with_trimesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     import trimesh
 
     try:
-        loaded = trimesh.load(str(path), process=False, force="mesh")
+        loaded = trimesh.load(str(path), process=False)
+        if isinstance(loaded, trimesh.PointCloud) or (isinstance(loaded, trimesh.Trimesh) and len(loaded.faces) == 0):
+            n = len(loaded.vertices)
+            raise InputError(path, f"has {n} vertices and no faces: a point cloud, not a triangle mesh "
+                             "(surfmnet needs faces; mesh the points first, e.g. MeshLab's screened Poisson)")
+        if not isinstance(loaded, trimesh.Trimesh):
+            loaded = trimesh.load(str(path), process=False, force="mesh")
+    except InputError:
+        raise
     except Exception as err:  # trimesh raises many exception types on garbage
         raise InputError(path, f"cannot be read as a mesh ({type(err).__name__}: {err})") from None
     if not isinstance(loaded, trimesh.Trimesh):
@@ -214,7 +215,9 @@ def validate_mesh(
     faces = np.asarray(faces)
     if verts.ndim != 2 or verts.shape[1] != 3 or len(verts) == 0:
         raise InputError(path, "mesh has no vertices")
-    if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
+    if faces.size == 0:
+        raise InputError(path, f"has {len(verts)} vertices and no faces: a point cloud, not a triangle mesh")
+    if faces.ndim != 2 or faces.shape[1] != 3:
         raise InputError(path, "mesh has no triangle faces")
     if not np.issubdtype(faces.dtype, np.integer):
         raise InputError(path, "face indices are not integers")

@@ -33,8 +33,9 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import torch
 import torch.nn as nn
@@ -55,12 +56,21 @@ __all__ = [
     "multiplication_operators",
     "operator_commutativity_loss",
     "descriptor_commutativity_loss",
+    "normalise_channels",
+    "normalised_evals",
     "SurfmnetLoss",
     "SURFMNet",
 ]
 
 _ACTIVATIONS = ("elu", "relu_bn")
 _TERMS = ("E1", "E2", "E3", "E4")
+#: E4's operators from the sampled vertices: ``full`` rescales the sampled mass by V/n (an
+#: estimate of the full operator, this project's first reading); ``authors`` uses the sampled
+#: mass as it is, as the released TF code slices ``evecs_trans`` (E4 times (n/V)^2)
+_E4_SCALES = ("full", "authors")
+#: E3 on the stored eigenvalues (``raw``, the paper) or on lambda / lambda_K per shape
+#: (``normalised``: scale-free, the same meaning at every K)
+_E3_EVALS = ("raw", "normalised")
 
 
 # -----------------------------------------------------------------------------
@@ -88,13 +98,26 @@ class SurfmnetConfig:
     k_eig : int
         Spectral basis size K. Inputs with more eigenvectors are truncated to the first K.
     n_samples : int
-        Random vertices per shape per training step, drawn independently on each shape.
+        Random vertices per shape per training step, drawn independently on each shape
+        (0: every vertex).
     weights : tuple of 4 float
         w1..w4 for E1..E4.
     enabled : tuple of 4 bool
         Switches for E1..E4 (ablations use every subset). Disabled terms are not computed.
     e4_fraction : float
         Fraction of the learned descriptor channels drawn at random each step for E4.
+    e4_scale : str
+        ``"full"`` or ``"authors"``, see ``_E4_SCALES``.
+    e4_normalise : bool
+        E4 on descriptors normalised per channel (unit mass-weighted L2 norm on each shape), so
+        that shrinking the descriptors cannot lower E4 (E4 is otherwise homogeneous of degree 2
+        in the descriptors' scale while the maps do not change).
+    e3_evals : str
+        ``"raw"`` or ``"normalised"``, see ``_E3_EVALS``.
+    zero_init : bool
+        Initialise the last layer of each residual branch to zero, so that the untrained network
+        is the identity on non-negative inputs (SHOT, WKS, HKS): training starts from the raw
+        descriptors' maps, not from a random transform of them.
     fmap_eps : float
         Relative Tikhonov weight of the functional-map solve, see :func:`solve_fmap`. The
         ridge is ``fmap_eps * ||A_1||_F^2 / K``, i.e. relative to the mean squared singular
@@ -111,6 +134,10 @@ class SurfmnetConfig:
     weights: tuple = (1e3, 1e3, 1.0, 1e5)
     enabled: tuple = (True, True, True, True)
     e4_fraction: float = 0.2
+    e4_scale: str = "full"
+    e4_normalise: bool = False
+    e3_evals: str = "raw"
+    zero_init: bool = False
     fmap_eps: float = 1e-6
 
     def __post_init__(self) -> None:
@@ -122,10 +149,16 @@ class SurfmnetConfig:
             raise ValueError("weights and enabled must both have 4 entries (E1..E4)")
         if not 0.0 < self.e4_fraction <= 1.0:
             raise ValueError(f"e4_fraction must be in (0, 1], got {self.e4_fraction}")
-        if self.in_dim < 1 or self.n_blocks < 0 or self.k_eig < 1 or self.n_samples < 1:
-            raise ValueError("in_dim, k_eig, n_samples must be positive and n_blocks >= 0")
+        if self.in_dim < 1 or self.n_blocks < 0 or self.k_eig < 1 or self.n_samples < 0:
+            raise ValueError("in_dim, k_eig must be positive, n_samples and n_blocks >= 0")
         if self.fmap_eps < 0:
             raise ValueError("fmap_eps must be >= 0")
+        if self.e4_scale not in _E4_SCALES:
+            raise ValueError(f"e4_scale must be one of {_E4_SCALES}, got {self.e4_scale!r}")
+        if self.e3_evals not in _E3_EVALS:
+            raise ValueError(f"e3_evals must be one of {_E3_EVALS}, got {self.e3_evals!r}")
+        self.e4_normalise = bool(self.e4_normalise)
+        self.zero_init = bool(self.zero_init)
 
     @property
     def n_e4_channels(self) -> int:
@@ -137,7 +170,7 @@ class SurfmnetConfig:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "SurfmnetConfig":
+    def from_dict(cls, d: Mapping[str, Any]) -> SurfmnetConfig:
         """Inverse of :meth:`to_dict`. Unknown keys raise, so stale checkpoints fail loudly."""
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = set(d) - known
@@ -180,9 +213,12 @@ class ResidualBlock(nn.Module):
         ``"elu"`` or ``"relu_bn"``.
     bn_running_stats : bool
         See :class:`SurfmnetConfig`.
+    zero_init : bool
+        See :class:`SurfmnetConfig`.
     """
 
-    def __init__(self, dim: int, activation: str = "elu", bn_running_stats: bool = False) -> None:
+    def __init__(self, dim: int, activation: str = "elu", bn_running_stats: bool = False,
+                 zero_init: bool = False) -> None:
         super().__init__()
         if activation not in _ACTIVATIONS:
             raise ValueError(f"activation must be one of {_ACTIVATIONS}, got {activation!r}")
@@ -200,6 +236,14 @@ class ResidualBlock(nn.Module):
         for fc in (self.fc1, self.fc2):
             nn.init.xavier_uniform_(fc.weight)
             nn.init.zeros_(fc.bias)
+        if zero_init:
+            # the branch starts at zero: y = act(x), the identity for x >= 0 (ELU and ReLU alike).
+            # With batch norm the scale of the last norm is zeroed (zeroing fc2 as well would leave
+            # both with zero gradient for ever); without it, fc2's weight.
+            if activation == "relu_bn":
+                nn.init.zeros_(self.norm2.bn.weight)
+            else:
+                nn.init.zeros_(self.fc2.weight)
 
     def forward(self, x: Tensor) -> Tensor:
         # x: (B, V, D); nn.Linear acts on the last dim, i.e. on each point separately
@@ -219,7 +263,7 @@ class DescriptorNet(nn.Module):
         super().__init__()
         self.in_dim = config.in_dim
         self.blocks = nn.ModuleList(
-            ResidualBlock(config.in_dim, config.activation, config.bn_running_stats)
+            ResidualBlock(config.in_dim, config.activation, config.bn_running_stats, config.zero_init)
             for _ in range(config.n_blocks)
         )
 
@@ -550,6 +594,30 @@ def descriptor_commutativity_loss(
     return total
 
 
+def normalise_channels(feats: Tensor, mass: Tensor, eps: float = 1e-12) -> Tensor:
+    """Each descriptor channel scaled to unit mass-weighted L2 norm, per shape.
+
+    Parameters
+    ----------
+    feats : (B, V, D) float
+    mass : (B, V) float
+
+    Returns
+    -------
+    (B, V, D) float, ``f_c / sqrt(sum_v mass_v f_vc^2)``
+    """
+    _check_spectral(feats, mass)
+    norm = (mass[..., None] * feats.square()).sum(dim=1, keepdim=True)  # (B, 1, D)
+    return feats / (norm + eps).sqrt()
+
+
+def normalised_evals(evals: Tensor) -> Tensor:
+    """Eigenvalues divided by each shape's largest one: (B, K) -> (B, K), ``lambda / lambda_K``."""
+    if evals.ndim != 2:
+        raise ValueError(f"evals must be (B, K), got {tuple(evals.shape)}")
+    return evals / evals[:, -1:].clamp_min(torch.finfo(evals.dtype).tiny)
+
+
 # -----------------------------------------------------------------------------
 # loss module and model
 
@@ -636,6 +704,10 @@ class SURFMNet(nn.Module):
         self.config = config if config is not None else SurfmnetConfig()
         self.net = DescriptorNet(self.config)
         self.criterion = SurfmnetLoss(self.config)
+        #: dtype of the descriptor network's matrix products under autocast (e.g. torch.bfloat16
+        #: for training on a CPU with BF16 units); None: full precision. The map layer and the
+        #: losses always run in the input dtype.
+        self.autocast_dtype: torch.dtype | None = None
         logger.debug("SURFMNet with %d parameters", sum(p.numel() for p in self.parameters()))
 
     def _basis(self, evecs: Tensor) -> Tensor:
@@ -672,13 +744,21 @@ class SURFMNet(nn.Module):
         _check_spectral(evecs_2, mass_2, feats_2)
         # Two separate calls, as the authors' code: with relu_bn each shape set gets its own
         # batch statistics (and V1 may differ from V2 at test time).
-        T_1 = self.net(feats_1)  # (B, V1, D)
-        T_2 = self.net(feats_2)  # (B, V2, D)
+        T_1 = self.descriptors(feats_1)  # (B, V1, D)
+        T_2 = self.descriptors(feats_2)  # (B, V2, D)
         A_1 = project(evecs_1, mass_1, T_1)  # (B, K, D)
         A_2 = project(evecs_2, mass_2, T_2)  # (B, K, D)
         C_12 = solve_fmap(A_1, A_2, self.config.fmap_eps)  # (B, K, K)
         C_21 = solve_fmap(A_2, A_1, self.config.fmap_eps)  # (B, K, K)
         return C_12, C_21, T_1, T_2
+
+    def descriptors(self, feats: Tensor) -> Tensor:
+        """The network on (B, V, D) descriptors, under autocast when ``autocast_dtype`` is set."""
+        if self.autocast_dtype is None:
+            return self.net(feats)
+        with torch.autocast(feats.device.type, dtype=self.autocast_dtype):
+            out = self.net(feats)
+        return out.to(feats.dtype)
 
     def sample_channels(
         self, batch_size: int, generator: torch.Generator | None = None, device: torch.device | str | None = None
@@ -696,7 +776,9 @@ class SURFMNet(nn.Module):
         batch : mapping
             ``feats_1 (B, V1, D)``, ``evecs_1 (B, V1, K')``, ``mass_1 (B, V1)``, ``evals_1 (B, K')``
             and the same with suffix ``_2``. Vertices already sub-sampled by the caller
-            (:func:`subsample_vertices`), mass rescaled accordingly.
+            (:func:`subsample_vertices`), mass rescaled accordingly; optional
+            ``sample_fraction_1``, ``sample_fraction_2`` (B,) = n / V of each shape, which the
+            ``authors`` E4 scale undoes (absent: 1, whole shapes).
         generator : torch.Generator, optional
             Source of the random E4 channel choice (CPU generator).
 
@@ -711,15 +793,24 @@ class SURFMNet(nn.Module):
         )
         kw: dict[str, Any] = {}
         if self.config.enabled[2]:
-            kw.update(evals_1=batch["evals_1"][:, :K], evals_2=batch["evals_2"][:, :K])
+            evals_1, evals_2 = batch["evals_1"][:, :K], batch["evals_2"][:, :K]
+            if self.config.e3_evals == "normalised":
+                evals_1, evals_2 = normalised_evals(evals_1), normalised_evals(evals_2)
+            kw.update(evals_1=evals_1, evals_2=evals_2)
         if self.config.enabled[3]:
             channels = self.sample_channels(C_12.shape[0], generator, device=C_12.device)
+            mass_1, mass_2 = batch["mass_1"], batch["mass_2"]
+            if self.config.e4_scale == "authors":
+                mass_1 = mass_1 * batch.get("sample_fraction_1", mass_1.new_ones(mass_1.shape[0]))[:, None]
+                mass_2 = mass_2 * batch.get("sample_fraction_2", mass_2.new_ones(mass_2.shape[0]))[:, None]
+            if self.config.e4_normalise:
+                T_1, T_2 = normalise_channels(T_1, mass_1), normalise_channels(T_2, mass_2)
             kw.update(
                 evecs_1=self._basis(batch["evecs_1"]),
-                mass_1=batch["mass_1"],
+                mass_1=mass_1,
                 feats_1=T_1,
                 evecs_2=self._basis(batch["evecs_2"]),
-                mass_2=batch["mass_2"],
+                mass_2=mass_2,
                 feats_2=T_2,
                 channels=channels,
             )

@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 
 from .cache import FORMAT_VERSION, file_sha256, read_h5, write_h5
-from .mesh import InputError, load_mesh, normalise, read_vts, remap_corres, surface_area
+from .errors import InputError
+from .mesh import load_mesh, normalise, read_vts, remap_corres, surface_area
 
 logger = logging.getLogger(__name__)
 
@@ -71,7 +72,8 @@ def prepare_mesh(mesh_path: str | os.PathLike, out_path: str | os.PathLike, *, d
     return {"n_vertices": len(verts), "seconds": seconds}
 
 
-def compute_spectral(mesh_h5: str | os.PathLike, out_path: str | os.PathLike, *, k: int, laplacian: str = "cotan") -> dict[str, Any]:
+def compute_spectral(mesh_h5: str | os.PathLike, out_path: str | os.PathLike, *, k: int,
+                     laplacian: str = "cotan") -> dict[str, Any]:
     """Laplace–Beltrami operator and its first ``k`` eigenpairs, computed in float64."""
     from .spectral import eigenbasis
     from .spectral import laplacian as build_laplacian
@@ -80,7 +82,8 @@ def compute_spectral(mesh_h5: str | os.PathLike, out_path: str | os.PathLike, *,
     data, attrs = read_h5(mesh_h5, ["verts", "faces"])
     L, mass = build_laplacian(data["verts"], data["faces"].astype(np.int64), kind=laplacian)
     if len(data["verts"]) <= k + 1:
-        raise InputError(attrs.get("source_file", mesh_h5), f"mesh has {len(data['verts'])} vertices, too few for k={k} eigenpairs")
+        raise InputError(attrs.get("source_file", mesh_h5),
+                         f"mesh has {len(data['verts'])} vertices, too few for k={k} eigenpairs")
     evals, evecs = eigenbasis(L, mass, k)
     write_h5(out_path, {"mass": mass, "evals": evals, "evecs": evecs},
              {"format_version": FORMAT_VERSION, "params": {"k": k, "laplacian": laplacian}},

@@ -383,8 +383,8 @@ def closest_surface_points(
     while start < m:
         stop = min(m, start + max(1, chunk // 64))
         lists = ctree.query_ball_point(q[start:stop], upper[start:stop] + rad.max() + 1e-12)
-        qi = np.concatenate([np.full(len(l), i + start, dtype=np.int64) for i, l in enumerate(lists)])
-        ti = np.concatenate([np.asarray(l, dtype=np.int64) for l in lists])
+        qi = np.concatenate([np.full(len(hits), i + start, dtype=np.int64) for i, hits in enumerate(lists)])
+        ti = np.concatenate([np.asarray(hits, dtype=np.int64) for hits in lists])
         keep = np.linalg.norm(q[qi] - cent[ti], axis=1) <= upper[qi] + rad[ti] + 1e-12
         qi, ti = qi[keep], ti[keep]
         for s in range(0, len(qi), chunk):

@@ -19,13 +19,15 @@ import json
 import logging
 import os
 import shutil
+from collections.abc import Mapping, Sequence
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-from .evaluate import METHOD_RE, parse_method, summarise_errors
+from .methods import is_method, paper_key, parse_method
+from .metrics import summarise_errors
 
 logger = logging.getLogger(__name__)
 
@@ -33,11 +35,6 @@ logger = logging.getLogger(__name__)
 def paper_results() -> dict[str, Any]:
     """Published numbers (one cited data file, surfmnet/data/paper_results.json)."""
     return json.loads(resources.files("surfmnet").joinpath("data/paper_results.json").read_text())
-
-
-def paper_key(method: str) -> str:
-    """The paper's row for our method name (its 'Fmap Ours Opt' row does not say which network)."""
-    return "fmap_ours_opt" if method.startswith("fmap_ours_opt") and not method.endswith(("_icp", "_zo")) else method
 
 
 def read_benchmark_seconds(paths: Sequence[str | os.PathLike]) -> list[float]:
@@ -49,6 +46,18 @@ def read_benchmark_seconds(paths: Sequence[str | os.PathLike]) -> list[float]:
         if rows:
             seconds.append(float(rows[-1]["s"]))
     return seconds
+
+
+def preprocess_seconds_per_shape(paths: Sequence[str | os.PathLike]) -> float | None:
+    """Mean over shapes of the summed seconds of each shape's preprocessing rules.
+
+    ``paths`` are benchmark files ``.../<rule>/<shape>.tsv``; the shape is the file's stem.
+    """
+    per_shape: dict[str, float] = {}
+    for path in paths:
+        seconds = read_benchmark_seconds([path])
+        per_shape[Path(path).stem] = per_shape.get(Path(path).stem, 0.0) + (seconds[0] if seconds else 0.0)
+    return sum(per_shape.values()) / len(per_shape) if per_shape else None
 
 
 def error_curve(errors: np.ndarray, thresholds: np.ndarray) -> np.ndarray:
@@ -86,7 +95,7 @@ def build_table(dataset: str, summary: Mapping[str, Mapping[str, float]], paper:
 
 def _implemented(paper_method: str) -> bool:
     """Whether a paper row is a method this package can run (``fmap_ours_opt`` is ``fmap_ours_opt_<setting>``)."""
-    return paper_method == "fmap_ours_opt" or METHOD_RE.match(paper_method) is not None
+    return paper_method == "fmap_ours_opt" or is_method(paper_method)
 
 
 def build_paper_table(dataset: str, summary: Mapping[str, Mapping[str, float]], paper: Mapping[str, Any]) -> str:
@@ -170,16 +179,58 @@ def plot_curves(path: str | os.PathLike, thresholds: np.ndarray, curves: Mapping
     plt.close(fig)
 
 
+def plot_training_balance(path: str | os.PathLike, log_csv: str | os.PathLike, title: str) -> bool:
+    """Each weighted loss term, and its gradient norm w.r.t. the network, against the step.
+
+    Two log-scale panels from a training log (:func:`surfmnet.train.train`): a user sees which term
+    steers. Returns False (nothing written) for a log without weighted terms (e.g. FMNet's).
+    """
+    from matplotlib.figure import Figure
+
+    log = np.genfromtxt(log_csv, delimiter=",", names=True)
+    names = log.dtype.names or ()
+    terms = [n[: -len("_weighted")] for n in names if n.endswith("_weighted")]
+    if not terms or log.size < 2:
+        return False
+    fig = Figure(figsize=(9, 3.6), dpi=110)
+    ax_value, ax_grad = fig.subplots(1, 2)
+    steps = np.atleast_1d(log["step"])
+    for i, term in enumerate(terms):
+        values = np.atleast_1d(log[f"{term}_weighted"])
+        ax_value.plot(steps, values, lw=1.0, color=f"C{i}", label=f"w·{term}")
+        grad = f"grad_{term}"
+        if grad in names:
+            g = np.atleast_1d(log[grad])
+            keep = np.isfinite(g)
+            ax_grad.plot(steps[keep], g[keep], "o-", ms=2.5, lw=1.0, color=f"C{i}", label=f"|d(w·{term})/dθ|")
+    for ax, label in ((ax_value, "weighted term"), (ax_grad, "gradient norm w.r.t. the network")):
+        ax.set_yscale("log")
+        ax.set_xlabel("step")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3, which="both")
+        if ax.lines:
+            ax.legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    return True
+
+
 def build_report(dataset: str, out_dir: str | os.PathLike, eval_dirs: Mapping[str, str | os.PathLike],
                  preprocess_benchmarks: Sequence[str | os.PathLike], geodesic_benchmarks: Sequence[str | os.PathLike],
-                 train_benchmarks: Mapping[str, str | os.PathLike], curve_max: float = 0.25) -> dict[str, Any]:
+                 train_benchmarks: Mapping[str, str | os.PathLike], curve_max: float = 0.25,
+                 train_logs: Mapping[str, str | os.PathLike] | None = None) -> dict[str, Any]:
     """Assemble ``out_dir`` from the evaluation folders and benchmark files.
 
     Parameters
     ----------
     eval_dirs : method -> folder written by :func:`surfmnet.evaluate.evaluate_method`
-    preprocess_benchmarks : benchmark TSVs of the per-shape preprocessing rules
+    preprocess_benchmarks : benchmark TSVs of the per-shape preprocessing rules,
+        ``<rule>/<shape>.tsv``: the pre-processing time per shape is the mean over shapes of the
+        sum over that shape's rules
     train_benchmarks : model ("surfmnet_sub", "surfmnet_all", "fmnet") -> benchmark TSV of its training rule
+    train_logs : model -> its training log; each SURFMNet model gets ``training_<model>.png``
+        (:func:`plot_training_balance`)
     """
     out_dir = Path(out_dir)
     tmp = out_dir.with_name(f".{out_dir.name}.tmp")
@@ -191,8 +242,7 @@ def build_report(dataset: str, out_dir: str | os.PathLike, eval_dirs: Mapping[st
 
     summary: dict[str, Any] = {"dataset": dataset, "device": None, "methods": {}, "units": "sqrt(area)"}
     error_rows, curves, runtime_rows = [], {}, {}
-    n_shapes = max(len(preprocess_benchmarks) // 3, 1)
-    pre = sum(read_benchmark_seconds(preprocess_benchmarks)) / n_shapes if preprocess_benchmarks else None
+    pre = preprocess_seconds_per_shape(preprocess_benchmarks)
     for method, folder in eval_dirs.items():
         folder = Path(folder)
         timing = json.loads((folder / "timing.json").read_text())
@@ -200,7 +250,10 @@ def build_report(dataset: str, out_dir: str | os.PathLike, eval_dirs: Mapping[st
         summary["device_name"] = timing.get("device_name", timing["device"])
         summary.setdefault("warnings", [])
         summary["warnings"] += [w for w in timing.get("warnings", []) if w not in summary["warnings"]]
-        shutil.copytree(folder / "maps", tmp / "maps" / method)
+        # a link, not a copy: the maps stay in their evaluation folder
+        (tmp / "maps").mkdir(exist_ok=True)
+        os.symlink(os.path.relpath(Path(os.path.abspath(folder)) / "maps", Path(os.path.abspath(out_dir)) / "maps"),
+                   tmp / "maps" / method)
         with open(folder / "pairs.csv") as fh:
             for row in csv.DictReader(fh):
                 error_rows.append({"method": method, **row})
@@ -244,6 +297,8 @@ def build_report(dataset: str, out_dir: str | os.PathLike, eval_dirs: Mapping[st
             writer.writerow([f"{th:.4f}", *(f"{c[i]:.5f}" for c in curves.values())])
     if curves:
         plot_curves(tmp / "curves.png", thresholds, curves, f"{dataset}: correspondence accuracy")
+    for model, log_csv in (train_logs or {}).items():
+        plot_training_balance(tmp / f"training_{model}.png", log_csv, f"{dataset}: {model}, loss balance")
     (tmp / "table.md").write_text(build_table(dataset, evaluated, paper))
     (tmp / "paper_table.md").write_text(build_paper_table(dataset, evaluated, paper))
     (tmp / "runtime.md").write_text(build_runtime(dataset, summary.get("device_name") or "?", runtime_rows, paper))

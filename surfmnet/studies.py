@@ -10,12 +10,13 @@ import csv
 import json
 import logging
 import os
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-from .evaluate import summarise_errors
+from .metrics import summarise_errors
 
 logger = logging.getLogger(__name__)
 
@@ -318,28 +319,99 @@ def texture_pictures(out_dir: str | os.PathLike, cache_paths: Mapping[str, str |
     return written
 
 
-def run_correlation_study(outputs: Any, caches: Mapping[str, str | os.PathLike], train_shapes: Sequence[str],
-                          test_shapes: Sequence[str], geodesics: Mapping[str, str | os.PathLike],
-                          pairs: Sequence[tuple[str, str]], model_config: Any, train_config: Any,
-                          snapshot_every: int, dataset: str) -> dict[str, Any]:
-    """Train with snapshots, evaluate every snapshot on ``pairs``, and plot loss against error.
+def evaluate_snapshots(out_json: str | os.PathLike, snapshot_dir: str | os.PathLike, final_model: str | os.PathLike,
+                       caches: Mapping[str, str | os.PathLike], geodesics: Mapping[str, str | os.PathLike],
+                       pairs: Sequence[tuple[str, str]], work_dir: str | os.PathLike, descriptor: str = "shot",
+                       device: str = "auto") -> list[dict[str, Any]]:
+    """Evaluate every snapshot of a training run, and its final model, on ``pairs``.
 
-    ``outputs`` has ``png``, ``json``, ``log_csv`` and ``snapshots`` (a folder) attributes.
+    Writes ``out_json``: one row per snapshot, ``{"step", "seconds", "mean", "p95", "max", "eval"}``
+    (``eval``: its evaluation folder under ``work_dir``), the final model last.
     """
     from .evaluate import evaluate_method
-    from .train import train
+    from .train import load_checkpoint
 
-    snapshots = Path(outputs.snapshots)
-    train([caches[s] for s in train_shapes], snapshots / "final.pt", outputs.log_csv, model_config, train_config,
-          resume_path=snapshots / "resume.pt", snapshot_dir=snapshots, snapshot_every=snapshot_every)
-    evals = {}
-    for ckpt in sorted(snapshots.glob("step_*.pt")):
-        step = int(ckpt.stem.split("_")[1])
-        folder = snapshots / f"eval_{step:06d}"
-        evaluate_method("surfmnet_sub", ckpt, {s: caches[s] for s in test_shapes}, geodesics, pairs, folder,
-                        descriptor=train_config.descriptor, progress=False)
-        evals[step] = folder
-    final = max(snapshots.glob("step_*.pt"))
-    losses = pair_losses(final, caches, pairs, descriptor=train_config.descriptor, seed=train_config.seed)
-    return correlation_report(outputs.png, outputs.json, outputs.log_csv, evals, dataset,
+    work_dir = Path(work_dir)
+    checkpoints = sorted(Path(snapshot_dir).glob("step_*.pt")) + [Path(final_model)]
+    rows = []
+    for ckpt in checkpoints:
+        state = load_checkpoint(ckpt)
+        step = int(state["step"])
+        folder = work_dir / ("final" if ckpt == Path(final_model) else f"step_{step:06d}")
+        evaluate_method("surfmnet_sub", ckpt, caches, geodesics, pairs, folder, descriptor=descriptor,
+                        progress=False, device=device)
+        stats = eval_stats(folder, default=_NO_STATS)
+        rows.append({"step": step, "seconds": float((state.get("extra") or {}).get("seconds", float("nan"))),
+                     **stats, "eval": str(folder)})
+    rows = [r for i, r in enumerate(rows) if i == len(rows) - 1 or r["step"] != rows[-1]["step"]]
+    Path(out_json).write_text(json.dumps(rows, indent=2))
+    return rows
+
+
+def training_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, out_png: str | os.PathLike,
+                    curves: Mapping[str, str | os.PathLike], overrides: Mapping[str, Mapping[str, Any]],
+                    train_logs: Mapping[str, str | os.PathLike], dataset: str, schedule: str = "") -> list[dict[str, Any]]:
+    """The training study: each variant's error at the end of the common wall-clock budget, and its curve.
+
+    ``curves``: variant -> JSON of :func:`evaluate_snapshots`; ``overrides``: what each variant changes;
+    ``train_logs``: variant -> training CSV (steps and seconds per step).
+    """
+    rows = []
+    for name, path in curves.items():
+        points = json.loads(Path(path).read_text())
+        final = points[-1]
+        log = np.genfromtxt(train_logs[name], delimiter=",", names=True)
+        steps = int(np.atleast_1d(log["step"])[-1])
+        seconds = float(np.atleast_1d(log["seconds"])[-1])
+        rows.append({"variant": name, "overrides": json.dumps(dict(overrides.get(name, {})), sort_keys=True),
+                     "steps": steps, "seconds_per_step": seconds / max(steps, 1), "mean": final["mean"],
+                     "p95": final["p95"], "max": final["max"], "curve": points})
+    _add_ranks(rows, "mean", "rank")
+    for r in rows:
+        r.setdefault("rank", len(rows))
+    with open(out_csv, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=["variant", "rank", "mean", "p95", "max", "steps", "seconds_per_step",
+                                                "overrides"])
+        writer.writeheader()
+        writer.writerows({k: r[k] for k in writer.fieldnames} for r in rows)
+    lines = [f"# Training study: {dataset}", "", f"Schedule: {schedule}." if schedule else "", "",
+             "Each variant trains under the same wall-clock budget on the train split (no ground truth) and is "
+             "evaluated on the same test pairs (`surfmnet_sub`, no refinement). Errors x 1e-3.", "",
+             "| rank | variant | mean | 95th | max | steps | s / step | changes |", "|---|---|---|---|---|---|---|---|"]
+    for r in sorted(rows, key=lambda r: r["rank"]):
+        lines.append(f"| {r['rank']} | `{r['variant']}` | {_fmt3(r['mean'])} | {_fmt3(r['p95'])} | {_fmt3(r['max'])} "
+                     f"| {r['steps']} | {r['seconds_per_step']:.3f} | `{r['overrides']}` |")
+    Path(out_md).write_text("\n".join(lines) + "\n")
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4.2), dpi=120)
+    for r in sorted(rows, key=lambda r: r["rank"]):
+        pts = [p for p in r["curve"] if np.isfinite(p["seconds"]) and np.isfinite(p["mean"])]
+        ax.plot([p["seconds"] / 60 for p in pts], [p["mean"] for p in pts], "o-", lw=1.4, ms=3,
+                label=f"{r['variant']} ({r['mean'] * 1e3:.1f})")
+    ax.set_xlabel("training time (minutes, wall clock)")
+    ax.set_ylabel("mean geodesic error")
+    ax.set_title(f"{dataset}: error against training time", fontsize=10)
+    if schedule:
+        ax.text(0.01, 0.99, schedule.replace("`", ""), transform=ax.transAxes, va="top", fontsize=6.5)
+    ax.legend(fontsize=6.5, loc="upper right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out_png)
+    plt.close(fig)
+    return rows
+
+
+def correlation_study(out_png: str | os.PathLike, out_json: str | os.PathLike, curve_json: str | os.PathLike,
+                      train_log: str | os.PathLike, final_model: str | os.PathLike,
+                      caches: Mapping[str, str | os.PathLike], pairs: Sequence[tuple[str, str]], dataset: str,
+                      descriptor: str = "shot", seed: int = 0) -> dict[str, Any]:
+    """Loss against error from a run's evaluated snapshots (:func:`evaluate_snapshots`), plus the final
+    model's loss per test pair (:func:`pair_losses`) against that pair's error."""
+    evals = {int(p["step"]): p["eval"] for p in json.loads(Path(curve_json).read_text())}
+    losses = pair_losses(final_model, caches, pairs, descriptor=descriptor, seed=seed)
+    return correlation_report(out_png, out_json, train_log, evals, dataset,
                               pair_loss=dict(zip(map(tuple, pairs), losses)))
+
+
+def _fmt3(x: float) -> str:
+    return f"{x * 1e3:.1f}" if x is not None and np.isfinite(x) else "-"

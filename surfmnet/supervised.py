@@ -52,9 +52,9 @@ from __future__ import annotations
 import logging
 import os
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import h5py
 import numpy as np
@@ -62,7 +62,7 @@ import torch
 from torch import Tensor
 
 from .cache import FORMAT_VERSION, read_h5
-from .mesh import InputError
+from .errors import InputError
 from .model import SURFMNet, SurfmnetConfig, project, solve_fmap
 from .train import ShapeTensors, TrainConfig, run_steps, save_checkpoint, setup_training
 
@@ -483,16 +483,16 @@ def train_fmnet(cache_paths: Sequence[str | os.PathLike],
     logger.info("FMNet (%s soft error) on %d shapes, %s, device %s", loss_mode, len(shapes), train_config.preset,
                 device)
 
-    def step_loss() -> dict[str, Tensor]:
+    def step_loss(step: int) -> dict[str, Tensor]:
         batch = sample_supervised_batch(shapes, corres, geodesics, train_config.batch_size,
                                         train_config.n_samples, generator)
         return fmnet_loss(model, batch, loss_mode)
 
     t0 = time.perf_counter()
-    last, start = run_steps(step_loss, model, optimizer, generator, train_config, log_csv, ["loss", "error"], "loss",
+    last, start, end = run_steps(step_loss, model, optimizer, generator, train_config, log_csv, ["loss", "error"], "loss",
                             resume_path=resume_path, checkpoint_extra=ckpt_extra, progress=progress, desc="fmnet")
     seconds = time.perf_counter() - t0
-    done = train_config.n_steps - start
+    done = end - start
     info = {**ckpt_extra, "seconds": seconds, "seconds_per_step": seconds / max(done, 1), "final": last,
             "device": str(device), "n_shapes": len(shapes), "shapes": [s.name for s in shapes],
             "preprocess": shapes[0].params, "descriptor": train_config.descriptor, "supervised": True}

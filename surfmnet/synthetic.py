@@ -301,8 +301,8 @@ def marching_tetrahedra(
 
 @functools.lru_cache(maxsize=4)
 def _template_cached(n_vertices: int, spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    pts = [np.array(l.end) for l in LIMBS] + [_BODY_CENTER + s * _BODY_RADII for s in (-1, 1)]
-    pad = max(max(l.r_start, l.r_end, l.knob) for l in LIMBS) + 3 * spacing + _SMOOTH_K
+    pts = [np.array(limb.end) for limb in LIMBS] + [_BODY_CENTER + s * _BODY_RADII for s in (-1, 1)]
+    pad = max(max(limb.r_start, limb.r_end, limb.knob) for limb in LIMBS) + 3 * spacing + _SMOOTH_K
     lo = np.min(pts, axis=0) - pad
     hi = np.max(pts, axis=0) + pad
     shape = np.ceil((hi - lo) / spacing).astype(int) + 1
@@ -572,7 +572,7 @@ def sample_angles(index: int, seed: int = 0, max_tries: int = 100) -> np.ndarray
     rng = np.random.default_rng([int(seed), int(index), 0x5EED])
     v, _ = make_template()
     w = skinning_weights(v)
-    amp = np.array([l.max_angle for l in LIMBS])[:, None]
+    amp = np.array([limb.max_angle for limb in LIMBS])[:, None]
     for _ in range(max_tries):
         ang = rng.uniform(-1.0, 1.0, size=(len(LIMBS), 2)) * amp
         if _limbs_clear(pose(v, ang, weights=w), w, 0.1):

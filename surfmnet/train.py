@@ -13,20 +13,24 @@ import csv
 import logging
 import os
 import time
+import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 import torch
 
 from .cache import read_cache
-from .mesh import InputError
+from .errors import InputError
 from .model import SURFMNet, SurfmnetConfig, subsample_vertices
 
 logger = logging.getLogger(__name__)
 
 CHECKPOINT_VERSION = 1
+#: training precision -> autocast dtype of the descriptor network
+PRECISIONS = {"float32": None, "bf16": torch.bfloat16}
 
 
 @dataclass
@@ -42,6 +46,19 @@ class TrainConfig:
     descriptor: str = "shot"
     device: str = "auto"
     preset: str = "custom"
+    #: ``float32``, or ``bf16``: the descriptor network under bfloat16 autocast (CPUs with BF16
+    #: units, recent GPUs); the map solve and the losses stay in float32
+    precision: str = "float32"
+    #: wall-clock budget: stop after this many seconds even before ``n_steps`` (None: no budget)
+    max_seconds: float | None = None
+    #: every this many steps, log each weighted term's gradient norm w.r.t. the network (0: never)
+    grad_norm_every: int = 0
+
+    def __post_init__(self) -> None:
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {sorted(PRECISIONS)}, got {self.precision!r}")
+        if self.n_samples < 0:
+            raise ValueError(f"n_samples must be >= 0 (0: every vertex), got {self.n_samples}")
 
 
 @dataclass
@@ -56,21 +73,34 @@ class ShapeTensors:
     params: dict = field(default_factory=dict)  # preprocessing parameters of the cache
 
 
+#: model fields a workflow ``model`` section, a preset or a study override may set
+MODEL_KEYS = ("n_blocks", "activation", "k_eig", "weights", "enabled", "e4_fraction", "e4_scale", "e4_normalise",
+              "e3_evals", "zero_init")
+#: schedule fields of a preset (and of study overrides)
+SCHEDULE_KEYS = ("batch_size", "n_steps", "lr", "n_samples", "checkpoint_every", "precision", "max_seconds",
+                 "grad_norm_every")
+
+
 def configs_from_workflow(model: dict[str, Any], preset: dict[str, Any], seed: int, descriptor: str, device: str,
                           overrides: dict[str, Any] | None = None) -> tuple[SurfmnetConfig, TrainConfig]:
     """Model and training configs from the workflow's ``model`` section and a ``presets`` entry.
 
-    A preset may override ``k_eig`` and ``activation``; ``overrides`` (studies) may override
-    any model field (e.g. ``enabled`` for the ablation, ``k_eig`` for the K sensitivity).
+    A preset may override any model field (:data:`MODEL_KEYS`, e.g. ``k_eig``); ``overrides``
+    (studies) may override any model or schedule field (e.g. ``enabled`` for the ablation,
+    ``k_eig`` for the K sensitivity, ``n_samples`` for the training study).
     """
-    fields = {"n_blocks": model["n_blocks"], "activation": preset.get("activation", model["activation"]),
-              "k_eig": preset.get("k_eig", model["k_eig"]), "weights": tuple(model["weights"]),
-              "enabled": tuple(model["enabled"]), "e4_fraction": model["e4_fraction"],
-              "n_samples": preset["n_samples"]}
-    fields.update(overrides or {})
-    train_config = TrainConfig(batch_size=preset["batch_size"], n_steps=preset["n_steps"], lr=preset["lr"],
-                               n_samples=preset["n_samples"], checkpoint_every=preset.get("checkpoint_every", 100),
-                               seed=seed, descriptor=descriptor, device=device, preset=preset.get("name", "custom"))
+    fields = {name: model[name] for name in MODEL_KEYS if name in model}
+    fields.update({name: preset[name] for name in MODEL_KEYS if name in preset})
+    fields["n_samples"] = preset["n_samples"]
+    overrides = dict(overrides or {})
+    fields.update({k: v for k, v in overrides.items() if k in MODEL_KEYS})
+    schedule = {k: preset[k] for k in SCHEDULE_KEYS if k in preset}
+    schedule.update({k: v for k, v in overrides.items() if k in SCHEDULE_KEYS})
+    unknown = set(overrides) - set(MODEL_KEYS) - set(SCHEDULE_KEYS)
+    if unknown:
+        raise ValueError(f"unknown training overrides {sorted(unknown)}")
+    train_config = TrainConfig(**schedule, seed=seed, descriptor=descriptor, device=device,
+                               preset=preset.get("name", "custom"))
     return SurfmnetConfig(**fields), train_config
 
 
@@ -116,27 +146,47 @@ def sample_batch(shapes: Sequence[ShapeTensors], batch_size: int, n_samples: int
                  generator: torch.Generator) -> dict[str, torch.Tensor]:
     """A batch of random pairs of distinct shapes with independently sub-sampled vertices.
 
+    ``n_samples`` vertices of each shape (capped by the smallest shape), or, with
+    ``n_samples = 0``, every vertex of each shape: shapes with fewer vertices than the
+    largest of the batch are padded with zero-mass rows, which no projection, operator or
+    norm sees.
+
     Returns feats_i (B,n,D), evecs_i (B,n,K), mass_i (B,n) (rescaled, see
-    :func:`surfmnet.model.subsample_vertices`), evals_i (B,K) for i = 1, 2.
+    :func:`surfmnet.model.subsample_vertices`), evals_i (B,K) and sample_fraction_i (B,)
+    (n / V, 1 for whole shapes) for i = 1, 2.
     """
     n_shapes = len(shapes)
-    n = min(n_samples, min(len(s.mass) for s in shapes))
+    n = min(n_samples, min(len(s.mass) for s in shapes)) if n_samples else 0
     first = torch.randint(n_shapes, (batch_size,), generator=generator)
     # a uniform draw among the other shapes: offset in 1..n-1
     second = (first + torch.randint(1, n_shapes, (batch_size,), generator=generator)) % n_shapes
     batch: dict[str, list[torch.Tensor]] = {}
     for side, picks in (("1", first), ("2", second)):
-        for key in ("feats", "evecs", "mass", "evals"):
+        for key in ("feats", "evecs", "mass", "evals", "sample_fraction"):
             batch[f"{key}_{side}"] = []
         for i in picks.tolist():
             s = shapes[i]
-            evecs, mass, feats = subsample_vertices(n, s.evecs[None], s.mass[None], s.feats[None],
-                                                    generator=generator if s.evecs.device.type == "cpu" else None)
-            batch[f"feats_{side}"].append(feats[0])
-            batch[f"evecs_{side}"].append(evecs[0])
-            batch[f"mass_{side}"].append(mass[0])
+            if n:
+                evecs, mass, feats = subsample_vertices(n, s.evecs[None], s.mass[None], s.feats[None],
+                                                        generator=generator if s.evecs.device.type == "cpu" else None)
+                evecs, mass, feats = evecs[0], mass[0], feats[0]
+            else:
+                evecs, mass, feats = s.evecs, s.mass, s.feats
+            batch[f"feats_{side}"].append(feats)
+            batch[f"evecs_{side}"].append(evecs)
+            batch[f"mass_{side}"].append(mass)
             batch[f"evals_{side}"].append(s.evals)
-    return {k: torch.stack(v) for k, v in batch.items()}
+            batch[f"sample_fraction_{side}"].append(s.mass.new_tensor(len(mass) / len(s.mass)))
+    return {k: _stack_padded(v) for k, v in batch.items()}
+
+
+def _stack_padded(tensors: Sequence[torch.Tensor]) -> torch.Tensor:
+    """Stack along a new batch dim, zero-padding the first dim to the longest (zero mass = absent)."""
+    longest = max((t.shape[0] if t.ndim else 0) for t in tensors)
+    if all((t.shape[0] if t.ndim else 0) == longest for t in tensors):
+        return torch.stack(list(tensors))
+    return torch.stack([torch.nn.functional.pad(t, (0, 0) * (t.ndim - 1) + (0, longest - t.shape[0]))
+                        for t in tensors])
 
 
 def save_checkpoint(path: str | os.PathLike, model: SURFMNet, optimizer: torch.optim.Optimizer | None,
@@ -175,9 +225,13 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     if not path.is_file():
         raise InputError(path, "checkpoint does not exist (train a model first)")
     try:
-        state = torch.load(path, map_location=map_location, weights_only=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # torch's pickle-protocol notes are noise to a user
+            state = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as err:  # unpickling errors come in many types
-        raise InputError(path, f"not a loadable surfmnet checkpoint ({type(err).__name__}: {err})") from None
+        # torch's own message advises weights_only=False, i.e. running the file's code: not repeated
+        raise InputError(path, f"not a surfmnet checkpoint (it cannot be read as one safely: "
+                         f"{type(err).__name__})") from None
     if not isinstance(state, dict) or state.get("checkpoint_version") != CHECKPOINT_VERSION:
         raise InputError(path, f"checkpoint version {state.get('checkpoint_version') if isinstance(state, dict) else '?'} "
                          f"is not the supported {CHECKPOINT_VERSION}")
@@ -256,27 +310,33 @@ def setup_training(cache_paths: Sequence[str | os.PathLike], model_config: Surfm
     return model, shapes, optimizer, generator, device
 
 
-def run_steps(step_loss: Callable[[], dict[str, torch.Tensor]], model: SURFMNet, optimizer: torch.optim.Optimizer,
+def run_steps(step_loss: Callable[[int], dict[str, torch.Tensor]], model: SURFMNet, optimizer: torch.optim.Optimizer,
               generator: torch.Generator, train_config: TrainConfig, log_csv: str | os.PathLike,
               columns: Sequence[str], objective: str, resume_path: str | os.PathLike | None = None,
               checkpoint_extra: dict[str, Any] | None = None, progress: bool = True, desc: str = "train",
-              snapshot_dir: str | os.PathLike | None = None, snapshot_every: int = 0) -> tuple[dict[str, float], int]:
+              snapshot_dir: str | os.PathLike | None = None, snapshot_every: int = 0,
+              snapshot_seconds: float = 0.0) -> tuple[dict[str, float], int, int]:
     """The resumable optimisation loop shared by SURFMNet and FMNet training.
 
     Parameters
     ----------
     step_loss : callable
-        Draws a batch from ``generator`` and returns named scalar tensors, among them ``objective``.
-    columns : names of ``step_loss``'s outputs logged per step (``log_csv``: step, seconds, *columns)
+        ``step_loss(step)`` draws a batch from ``generator`` and returns named scalar tensors, among
+        them ``objective``.
+    columns : names of ``step_loss``'s outputs logged per step (``log_csv``: step, seconds, *columns);
+        a column a step does not return (e.g. gradient norms, every N steps) is left empty
     objective : the output minimised
     resume_path : rolling checkpoint, written every ``checkpoint_every`` steps; if present and
         compatible (same configs and ``checkpoint_extra``), the loop resumes from it
     snapshot_dir, snapshot_every : also keep ``snapshot_dir/step_<n>.pt`` every ``snapshot_every`` steps
+    snapshot_seconds : also keep a snapshot each time this many more seconds of training have passed
+        (convergence against wall-clock time); each snapshot's ``extra`` holds its ``seconds``
 
     Returns
     -------
     last : dict name -> float, the last step's logged values
     start : the step the loop resumed from (0: from scratch)
+    end : the last step run (``n_steps``, or earlier when the wall-clock budget ran out)
     """
     log_csv = Path(log_csv)
     start, saved = 0, {}
@@ -300,17 +360,20 @@ def run_steps(step_loss: Callable[[], dict[str, torch.Tensor]], model: SURFMNet,
         bar = tqdm(total=train_config.n_steps, initial=start, desc=desc, unit="step", mininterval=2.0)
     t0 = time.perf_counter() - elapsed  # seconds in the log count the whole training, across resumes
     last: dict[str, float] = {}
+    step = start
+    next_snapshot = snapshot_seconds + elapsed if snapshot_seconds else float("inf")
     with open(log_csv, "a", newline="") as fh:
         writer = csv.writer(fh)
         for step in range(start + 1, train_config.n_steps + 1):
-            out = step_loss()
+            out = step_loss(step)
             optimizer.zero_grad(set_to_none=True)
             out[objective].backward()
             optimizer.step()
-            last = {k: float(out[k].detach()) for k in columns}
+            last = {k: float(out[k].detach()) for k in columns if k in out}
             if not np.isfinite(last[objective]):
                 raise FloatingPointError(f"{desc} diverged at step {step}: loss {last}")
-            rows.append([str(step), f"{time.perf_counter() - t0:.3f}", *(f"{last[k]:.6g}" for k in columns)])
+            rows.append([str(step), f"{time.perf_counter() - t0:.3f}",
+                         *(f"{last[k]:.6g}" if k in last else "" for k in columns)])
             writer.writerow(rows[-1])
             if step % 10 == 0:
                 fh.flush()  # the log is readable while training runs
@@ -321,50 +384,85 @@ def run_steps(step_loss: Callable[[], dict[str, torch.Tensor]], model: SURFMNet,
                 fh.flush()
                 save_checkpoint(resume, model, optimizer, step, train_config, generator, extra=checkpoint_extra,
                                 training_log={"rows": rows, "elapsed": time.perf_counter() - t0})
-            if snapshot_dir is not None and snapshot_every and step % snapshot_every == 0:
-                save_checkpoint(Path(snapshot_dir) / f"step_{step:06d}.pt", model, None, step, train_config)
+            now = time.perf_counter() - t0
+            by_steps = snapshot_every and step % snapshot_every == 0
+            by_time = snapshot_seconds and now >= next_snapshot
+            if snapshot_dir is not None and (by_steps or by_time):
+                save_checkpoint(Path(snapshot_dir) / f"step_{step:06d}.pt", model, None, step, train_config,
+                                extra={"seconds": now})
+                while snapshot_seconds and next_snapshot <= now:
+                    next_snapshot += snapshot_seconds
+            if train_config.max_seconds is not None and time.perf_counter() - t0 >= train_config.max_seconds:
+                logger.info("%s: wall-clock budget of %.0f s reached at step %d", desc, train_config.max_seconds,
+                            step)
+                break
     if bar is not None:
         bar.close()
-    return last, start
+    return last, start, step
 
 
 def train(cache_paths: Sequence[str | os.PathLike], model_out: str | os.PathLike, log_csv: str | os.PathLike,
           model_config: SurfmnetConfig, train_config: TrainConfig, resume_path: str | os.PathLike | None = None,
           progress: bool = True, snapshot_dir: str | os.PathLike | None = None,
-          snapshot_every: int = 0) -> dict[str, Any]:
+          snapshot_every: int = 0, snapshot_seconds: float = 0.0) -> dict[str, Any]:
     """Train SURFMNet without ground truth and write the final checkpoint.
 
     Parameters
     ----------
     cache_paths : per-shape caches to optimise on (at least two)
     model_out : final checkpoint
-    log_csv : one row per step: step, seconds, total and each enabled raw term
+    log_csv : one row per step: step, seconds, total, each enabled raw term, each weighted term and,
+        every ``train_config.grad_norm_every`` steps, each weighted term's gradient norm
     resume_path : rolling checkpoint; if present and compatible, training resumes from it
-    snapshot_dir, snapshot_every : also keep ``snapshot_dir/step_<n>.pt`` every ``snapshot_every``
-        steps (for the loss/error correlation study)
+    snapshot_dir, snapshot_every, snapshot_seconds : also keep ``snapshot_dir/step_<n>.pt`` every
+        ``snapshot_every`` steps (the loss/error correlation study) or every ``snapshot_seconds`` of
+        training (the training study's convergence curves)
 
     Returns
     -------
     dict with ``seconds``, ``seconds_per_step``, ``final`` (last terms), ``device``.
     """
     model, shapes, optimizer, generator, device = setup_training(cache_paths, model_config, train_config)
+    model.autocast_dtype = PRECISIONS[train_config.precision]
     terms = [f"E{i + 1}" for i, on in enumerate(model.config.enabled) if on]
-    logger.info("training on %d shapes, %s, device %s", len(shapes), train_config.preset, device)
+    weighted = [f"{t}_weighted" for t in terms]
+    grad_columns = [f"grad_{t}" for t in terms] if train_config.grad_norm_every else []
+    logger.info("training on %d shapes, %s, device %s, %s", len(shapes), train_config.preset, device,
+                train_config.precision)
 
-    def step_loss() -> dict[str, torch.Tensor]:
+    def step_loss(step: int) -> dict[str, torch.Tensor]:
         batch = sample_batch(shapes, train_config.batch_size, train_config.n_samples, generator)
-        return model.loss(batch, generator=generator)
+        out = model.loss(batch, generator=generator)
+        if train_config.grad_norm_every and (step % train_config.grad_norm_every == 0 or step == 1):
+            out.update(term_gradient_norms(model.net, out, terms))
+        return out
 
     t0 = time.perf_counter()
-    last, start = run_steps(step_loss, model, optimizer, generator, train_config, log_csv, ["total", *terms],
-                            "total", resume_path=resume_path, progress=progress, desc="train",
-                            snapshot_dir=snapshot_dir, snapshot_every=snapshot_every)
+    last, start, end = run_steps(step_loss, model, optimizer, generator, train_config, log_csv,
+                                 ["total", *terms, *weighted, *grad_columns], "total", resume_path=resume_path,
+                                 progress=progress, desc="train", snapshot_dir=snapshot_dir,
+                                 snapshot_every=snapshot_every, snapshot_seconds=snapshot_seconds)
     seconds = time.perf_counter() - t0
-    done = train_config.n_steps - start
-    info = {"seconds": seconds, "seconds_per_step": seconds / max(done, 1), "final": last, "device": str(device),
-            "device_name": describe_device(device),
+    done = end - start
+    info = {"seconds": seconds, "seconds_per_step": seconds / max(done, 1), "steps": end, "final": last,
+            "device": str(device), "device_name": describe_device(device), "precision": train_config.precision,
             "n_shapes": len(shapes), "shapes": [s.name for s in shapes],
             "preprocess": shapes[0].params, "descriptor": train_config.descriptor}
-    save_checkpoint(model_out, model, None, train_config.n_steps, train_config, extra=info)
+    save_checkpoint(model_out, model, None, end, train_config, extra=info)
     logger.info("trained %d steps in %.1fs (%.3fs/step), final %s", done, seconds, info["seconds_per_step"], last)
     return info
+
+
+def term_gradient_norms(net: torch.nn.Module, out: dict[str, torch.Tensor],
+                        terms: Sequence[str]) -> dict[str, torch.Tensor]:
+    """``grad_<Ei>``: the L2 norm of d(w_i E_i)/d(network parameters), for each weighted term.
+
+    Tells which term steers the descriptors; costs one extra backward pass per term.
+    """
+    params = [p for p in net.parameters() if p.requires_grad]
+    norms = {}
+    for term in terms:
+        grads = torch.autograd.grad(out[f"{term}_weighted"], params, retain_graph=True, allow_unused=True)
+        norms[f"grad_{term}"] = torch.sqrt(sum((g.double().square().sum() for g in grads if g is not None),
+                                               torch.zeros((), dtype=torch.float64)))
+    return norms

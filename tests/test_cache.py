@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from surfmnet.cache import FORMAT_VERSION, read_cache, read_h5, write_h5
-from surfmnet.mesh import InputError
+from surfmnet.errors import InputError
 
 
 def _sample():

@@ -9,10 +9,9 @@ import numpy as np
 import pytest
 import scipy.sparse.linalg as sla
 import trimesh
+from conftest import grid_rectangle
 
 from surfmnet import descriptors as D
-
-from conftest import grid_rectangle
 
 PCL_TOOL = Path(__file__).resolve().parents[1] / "benchmarks" / "bin" / "shot_pcl"
 

@@ -2,10 +2,11 @@
 
 import numpy as np
 import pytest
-
-from surfmnet.evaluate import geodesic_error, parse_method, summarise_errors
-from surfmnet.report import build_table, error_curve, paper_results
 from conftest import grid_rectangle
+
+from surfmnet.methods import parse_method
+from surfmnet.metrics import geodesic_error, summarise_errors
+from surfmnet.report import build_table, error_curve, paper_results
 
 
 @pytest.fixture(scope="module")

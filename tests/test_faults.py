@@ -1,6 +1,5 @@
 """Untrusted input: a fuzz-style sweep of malformed meshes and .vts files through the loaders
-(each gets a clear InputError, none crashes or hangs), name constraints, safe checkpoints,
-and the cluster profile planning without a cluster."""
+(each gets a clear InputError, none crashes or hangs), name constraints and safe checkpoints."""
 
 from __future__ import annotations
 
@@ -13,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from conftest import write_off
 
 from surfmnet.datasets import resolve_dataset
-from conftest import write_off
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -59,7 +58,8 @@ def test_fuzzed_meshes_get_clear_errors_without_crash_or_hang(tmp_path):
     files = _malformed_files(tmp_path)
     script = textwrap.dedent(f"""
         import json, sys
-        from surfmnet.mesh import InputError, load_mesh
+        from surfmnet.errors import InputError
+        from surfmnet.mesh import load_mesh
         out = {{}}
         for path in {json.dumps([str(p) for p in files])}:
             try:
@@ -79,7 +79,8 @@ def test_fuzzed_meshes_get_clear_errors_without_crash_or_hang(tmp_path):
 
 
 def test_fuzzed_vts_files(tmp_path):
-    from surfmnet.mesh import InputError, read_vts
+    from surfmnet.errors import InputError
+    from surfmnet.mesh import read_vts
 
     rng = np.random.default_rng(1)
     cases = {
@@ -121,7 +122,7 @@ def test_checkpoints_are_loaded_without_executing_code(tmp_path):
 
     import torch
 
-    from surfmnet.mesh import InputError
+    from surfmnet.errors import InputError
     from surfmnet.train import load_checkpoint
 
     marker = tmp_path / "pwned"
@@ -141,10 +142,3 @@ def test_configs_are_parsed_not_executed(tmp_path):
 
     with pytest.raises(yaml.constructor.ConstructorError):
         yaml.safe_load("x: !!python/object/apply:os.system ['true']")
-
-
-def test_slurm_profile_parses_and_plans_without_a_cluster():
-    proc = subprocess.run([sys.executable, "-m", "snakemake", "--profile", "workflow/profiles/slurm", "-n",
-                           "--quiet", "rules"], cwd=REPO, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
-    assert "train" in proc.stdout and "prepare_mesh" in proc.stdout

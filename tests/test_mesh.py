@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 import trimesh
-
-from surfmnet.mesh import (InputError, find_mesh_files, load_mesh, normalise, read_vts,
-                           remap_corres, surface_area, write_vts)
 from conftest import write_off
+
+from surfmnet.errors import InputError
+from surfmnet.mesh import find_mesh_files, load_mesh, normalise, read_vts, remap_corres, surface_area, write_vts
 
 
 @pytest.fixture

@@ -21,6 +21,8 @@ from surfmnet.model import (
     descriptor_commutativity_loss,
     laplacian_commutativity_loss,
     multiplication_operators,
+    normalise_channels,
+    normalised_evals,
     orthogonality_loss,
     project,
     solve_fmap,
@@ -403,3 +405,95 @@ def test_adam_steps_lower_total_loss(perm_pair, activation):
     after = eval_loss()
     assert set(before) >= {"E1", "E2", "E3", "E4", "total"}
     assert float(after["total"]) < 0.9 * float(before["total"])
+
+
+# -----------------------------------------------------------------------------
+# loss conventions and initialisation (the training study's options)
+
+
+def _loss_terms(cfg, batch, seed=0):
+    torch.manual_seed(0)
+    model = SURFMNet(cfg).double()
+    with torch.no_grad():
+        return model.loss(batch, torch.Generator().manual_seed(seed))
+
+
+def test_normalised_e4_is_invariant_to_the_descriptor_scale_and_plain_e4_is_not(perm_pair):
+    t = torch_pair(perm_pair)
+    C12 = torch.eye(30, dtype=torch.float64)[None] + 0.1 * torch.randn(1, 30, 30, dtype=torch.float64,
+                                                                        generator=torch.Generator().manual_seed(0))
+    C21 = C12.transpose(1, 2).clone()
+    args = (t["evecs_1"], t["mass_1"], t["evecs_2"], t["mass_2"])
+
+    def e4(scale, normalise):
+        f1, f2 = scale * t["feats_1"], scale * t["feats_2"]
+        if normalise:
+            f1, f2 = normalise_channels(f1, t["mass_1"]), normalise_channels(f2, t["mass_2"])
+        return descriptor_commutativity_loss(C12, C21, args[0], args[1], f1, args[2], args[3], f2)
+
+    torch.testing.assert_close(e4(0.1, True), e4(1.0, True))
+    torch.testing.assert_close(e4(0.1, False), 0.01 * e4(1.0, False))  # degree 2: shrinking lowers it
+    # unit mass-weighted norm per channel
+    n = normalise_channels(t["feats_1"], t["mass_1"])
+    torch.testing.assert_close((t["mass_1"][..., None] * n.square()).sum(1), torch.ones(1, 48, dtype=torch.float64))
+
+
+def test_authors_e4_scale_is_full_e4_times_sample_fraction_squared(perm_pair):
+    b = {k: v.double() for k, v in _training_batch(perm_pair, 300, seed=3).items()}
+    V = perm_pair["evecs_1"].shape[0]
+    b["sample_fraction_1"] = b["sample_fraction_2"] = torch.full((2,), 300 / V, dtype=torch.float64)
+    only_e4 = dict(in_dim=48, n_blocks=1, k_eig=20, enabled=(False, False, False, True), e4_fraction=1.0)
+    full = _loss_terms(SurfmnetConfig(**only_e4), b)
+    authors = _loss_terms(SurfmnetConfig(**only_e4, e4_scale="authors"), b)
+    torch.testing.assert_close(authors["E4"], full["E4"] * (300 / V) ** 2)
+
+
+def test_normalised_eigenvalues_make_e3_independent_of_the_shapes_scale(perm_pair):
+    b = {k: v.double() for k, v in _training_batch(perm_pair, 400, seed=4).items()}
+    scaled = dict(b, evals_1=7.0 * b["evals_1"], evals_2=7.0 * b["evals_2"])
+    cfg = dict(in_dim=48, n_blocks=1, k_eig=20, enabled=(False, False, True, False))
+    raw, raw_scaled = _loss_terms(SurfmnetConfig(**cfg), b), _loss_terms(SurfmnetConfig(**cfg), scaled)
+    torch.testing.assert_close(raw_scaled["E3"], 49.0 * raw["E3"])
+    norm = _loss_terms(SurfmnetConfig(**cfg, e3_evals="normalised"), b)
+    norm_scaled = _loss_terms(SurfmnetConfig(**cfg, e3_evals="normalised"), scaled)
+    torch.testing.assert_close(norm_scaled["E3"], norm["E3"])
+    ev = normalised_evals(b["evals_1"][:, :20])
+    assert torch.all(ev[:, -1] == 1.0) and torch.all(ev <= 1.0)
+
+
+@pytest.mark.parametrize("activation", ["elu", "relu_bn"])
+def test_identity_init_reproduces_the_raw_descriptors_map_and_still_learns(perm_pair, activation):
+    torch.manual_seed(0)
+    t = torch_pair(perm_pair, torch.float32)
+    feats = [t["feats_1"].abs(), t["feats_2"].abs()]  # SHOT-like: non-negative
+    net = DescriptorNet(SurfmnetConfig(in_dim=48, n_blocks=3, activation=activation, zero_init=True))
+    out = net(feats[0])
+    assert torch.equal(out, feats[0])  # exactly the input
+    C_raw = solve_fmap(project(t["evecs_1"], t["mass_1"], feats[0]), project(t["evecs_2"], t["mass_2"], feats[1]))
+    C_net = solve_fmap(project(t["evecs_1"], t["mass_1"], out), project(t["evecs_2"], t["mass_2"], net(feats[1])))
+    assert torch.equal(C_net, C_raw)
+    # the zero branch still gets gradients (it is not a dead start)
+    net(feats[0]).square().sum().backward()
+    grads = [p.grad for name, p in net.named_parameters() if p.grad is not None and p.grad.abs().sum() > 0]
+    assert grads, "no parameter receives a gradient"
+
+
+def test_bf16_autocast_gives_the_same_map_as_float32(perm_pair):
+    torch.manual_seed(0)
+    t = torch_pair(perm_pair, torch.float32)
+    model = SURFMNet(SurfmnetConfig(in_dim=48, n_blocks=2, k_eig=20))
+    with torch.no_grad():
+        args = (t["feats_1"].abs(), t["evecs_1"], t["mass_1"], t["feats_2"].abs(), t["evecs_2"], t["mass_2"])
+        C32 = model(*args)[0]
+        model.autocast_dtype = torch.bfloat16
+        C16, _, T16, _ = model(*args)
+    assert T16.dtype == torch.float32  # the map layer sees float32
+    rel = float((C16 - C32).norm() / C32.norm())
+    assert rel < 0.05, rel
+    # the point map read from it is the same on (almost) every vertex
+    from surfmnet.fmap import p2p_from_fmap
+
+    e1, e2 = perm_pair["evecs_1"][:, :20], perm_pair["evecs_2"][:, :20]
+    p32 = p2p_from_fmap(C32[0].double().numpy().T, e2, e1)
+    p16 = p2p_from_fmap(C16[0].double().numpy().T, e2, e1)
+    assert (p32 == p16).mean() > 0.95

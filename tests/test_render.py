@@ -14,8 +14,7 @@ import pytest
 import trimesh
 
 from surfmnet import render
-from surfmnet.render import (PANEL_SIZE, TITLE_FRACTION, render_transfer_figure, texture_colors,
-                             transfer_colors)
+from surfmnet.render import PANEL_SIZE, TITLE_FRACTION, render_transfer_figure, texture_colors, transfer_colors
 
 DPI = 40                      # panels of exactly 100 x 140 pixels
 PANEL_PX = int(round(PANEL_SIZE[0] * DPI))

@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
+from conftest import grid_rectangle
 
 from surfmnet.spectral import eigenbasis, laplacian
-from conftest import grid_rectangle
 
 
 def test_sphere_eigenvalues_and_multiplicities(sphere):
@@ -12,13 +12,13 @@ def test_sphere_eigenvalues_and_multiplicities(sphere):
     L, mass = laplacian(verts, faces)
     evals, _ = eigenbasis(L, mass, 25)
     # unit sphere: lambda = l (l + 1) with multiplicity 2l + 1, l = 0..4 -> 25 eigenvalues
-    expected = np.concatenate([np.full(2 * l + 1, l * (l + 1.0)) for l in range(5)])
+    expected = np.concatenate([np.full(2 * deg + 1, deg * (deg + 1.0)) for deg in range(5)])
     assert abs(evals[0]) < 1e-8
     np.testing.assert_allclose(evals[1:], expected[1:], rtol=0.01)
     # multiplicities: the spectral gaps fall exactly between the analytic groups
     gaps = np.diff(evals)
     big = np.flatnonzero(gaps > 0.5) + 1
-    np.testing.assert_array_equal(big, np.cumsum([2 * l + 1 for l in range(4)]))
+    np.testing.assert_array_equal(big, np.cumsum([2 * deg + 1 for deg in range(4)]))
 
 
 def test_rectangle_neumann_eigenvalues():

@@ -6,8 +6,14 @@ import json
 import numpy as np
 import pytest
 
-from surfmnet.studies import (ABLATION_VARIANTS, ablation_report, correlation_report, describe_schedule,
-                              k_sensitivity_report, rank_agreement)
+from surfmnet.studies import (
+    ABLATION_VARIANTS,
+    ablation_report,
+    correlation_report,
+    describe_schedule,
+    k_sensitivity_report,
+    rank_agreement,
+)
 
 
 def _eval_dir(root, name, mean):

@@ -11,11 +11,18 @@ import torch
 
 import surfmnet.supervised as sup
 from surfmnet.cache import read_h5, write_h5
-from surfmnet.mesh import InputError, normalise
+from surfmnet.errors import InputError
+from surfmnet.mesh import normalise
 from surfmnet.model import SurfmnetConfig
 from surfmnet.spectral import eigenbasis, laplacian
-from surfmnet.supervised import (GeodesicStore, load_corres, sample_supervised_batch, soft_correspondence,
-                                 soft_error_loss, train_fmnet)
+from surfmnet.supervised import (
+    GeodesicStore,
+    load_corres,
+    sample_supervised_batch,
+    soft_correspondence,
+    soft_error_loss,
+    train_fmnet,
+)
 from surfmnet.train import TrainConfig, load_model, load_shapes
 
 N_SHAPES, K_CACHE = 4, 24

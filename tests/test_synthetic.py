@@ -134,7 +134,7 @@ def test_skinning_weights(template, weights):
     e = _edges(f)
     jump = np.abs(w[e[:, 0]] - w[e[:, 1]]).max(axis=1)
     length = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1)
-    ramp = 2.5 * np.array([l.r_start for l in syn.LIMBS]).min()
+    ramp = 2.5 * np.array([limb.r_start for limb in syn.LIMBS]).min()
     assert np.all(jump <= 1.875 / ramp * length + 1e-9)
 
 
@@ -174,7 +174,7 @@ def test_sample_angles(template):
     assert np.array_equal(a, syn.sample_angles(3, seed=1))
     assert not np.allclose(a, syn.sample_angles(4, seed=1))
     assert not np.allclose(a, syn.sample_angles(3, seed=2))
-    amp = np.array([l.max_angle for l in syn.LIMBS])[:, None]
+    amp = np.array([limb.max_angle for limb in syn.LIMBS])[:, None]
     assert np.all(np.abs(a) <= amp)
 
 

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import torch
 
+from surfmnet.errors import InputError
 from surfmnet.evaluate import evaluate_method
-from surfmnet.mesh import InputError
 from surfmnet.model import SURFMNet, SurfmnetConfig
 from surfmnet.pipeline import build_cache, compute_geodesics, compute_spectral, prepare_mesh
 from surfmnet.train import TrainConfig, load_model, save_checkpoint, train

@@ -36,9 +36,12 @@ def small_config(**overrides) -> dict:
     return config
 
 
-def make_project(tmp_path: Path, config: dict | None = None) -> Path:
-    """A working copy of the workflow with its own config, data and results folders."""
+def make_project(tmp_path: Path, config: dict | None = None, with_package: bool = False) -> Path:
+    """A working copy of the workflow with its own config, data and results folders (and, with
+    ``with_package``, its own copy of the package, which the workflow then runs and hashes)."""
     shutil.copytree(REPO / "workflow", tmp_path / "workflow")
+    if with_package:
+        shutil.copytree(REPO / "surfmnet", tmp_path / "surfmnet", ignore=shutil.ignore_patterns("__pycache__"))
     (tmp_path / "config").mkdir()
     (tmp_path / "config" / "config.yaml").write_text(yaml.safe_dump(config or small_config()))
     (tmp_path / "data").mkdir()
@@ -103,7 +106,7 @@ def test_unregistered_dataset_folder_gets_defaults(tmp_path):
 
 @pytest.mark.slow
 def test_preprocessing_then_full_run_on_synthetic_data(tmp_path):
-    project = make_project(tmp_path)
+    project = make_project(tmp_path, with_package=True)
     snakemake(project, "results/cache/synthetic.done")
     caches = sorted((project / "results" / "cache" / "synthetic").glob("*.h5"))
     assert len(caches) == 5
@@ -129,6 +132,19 @@ def test_preprocessing_then_full_run_on_synthetic_data(tmp_path):
     (project / "config" / "config.yaml").write_text(yaml.safe_dump(config))
     assert planned_jobs(project, "results/cache/synthetic.done") == {"spectral": 5, "cache": 5, "dataset_cache": 1}
     (project / "config" / "config.yaml").write_text(yaml.safe_dump(small_config()))
+    # editing a descriptor function re-runs exactly the cache rule; editing the eigen-solver, spectral too
+    descriptors = project / "surfmnet" / "descriptors.py"
+    original = descriptors.read_text()
+    assert "def shot(" in original
+    descriptors.write_text(original.replace("def shot(", "def shot(  # edited\n", 1))
+    assert planned_jobs(project, "results/cache/synthetic.done") == {"cache": 5, "dataset_cache": 1}
+    descriptors.write_text(original)
+    spectral = project / "surfmnet" / "spectral.py"
+    original = spectral.read_text()
+    spectral.write_text(original.replace("def eigenbasis(", "def eigenbasis(  # edited\n", 1))
+    assert planned_jobs(project, "results/cache/synthetic.done") == {"spectral": 5, "cache": 5, "dataset_cache": 1}
+    spectral.write_text(original)
+    assert "Nothing to be done" in snakemake(project, "-n", "results/cache/synthetic.done").stdout
 
     snakemake(project, "results/synthetic")
     out = project / "results" / "synthetic"
@@ -168,7 +184,12 @@ def test_interrupted_run_resumes_without_redoing_finished_jobs(tmp_path, sig):
     import signal
     import time
 
-    project = make_project(tmp_path)
+    # 10 shapes: after 3 caches land, 7 remain, more than 2 cores can finish between the check and the
+    # signal however loaded the machine is
+    config = small_config()
+    config["datasets"]["synthetic"]["generator"]["n_shapes"] = 10
+    config["datasets"]["synthetic"]["split"] = {"train": [0, 8], "test": [8, 10]}
+    project = make_project(tmp_path, config)
     caches = project / "results" / "cache" / "synthetic"
     proc = subprocess.Popen([*SNAKEMAKE, "--cores", "2", "results/cache/synthetic.done"], cwd=project,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
@@ -180,8 +201,8 @@ def test_interrupted_run_resumes_without_redoing_finished_jobs(tmp_path, sig):
         time.sleep(0.2)
     os.killpg(proc.pid, getattr(signal, sig))
     proc.wait(timeout=60)
-    existing = sorted(((p.stat().st_mtime_ns, p) for p in caches.glob("*.h5")))
-    assert 3 <= len(existing) < 5
+    existing = sorted((p.stat().st_mtime_ns, p) for p in caches.glob("*.h5"))
+    assert 3 <= len(existing) < 10
     # a job whose file landed just before the signal may not yet be recorded as finished by Snakemake
     # and is rightly redone: with 2 cores at most the 2 newest; every older job must be kept
     finished = {p: m for m, p in existing[:-2]}
@@ -193,20 +214,22 @@ def test_interrupted_run_resumes_without_redoing_finished_jobs(tmp_path, sig):
     snakemake(project, "results/cache/synthetic.done")
     for path, mtime in finished.items():
         assert path.stat().st_mtime_ns == mtime, f"{path.name} was redone"
-    assert len(list(caches.glob("*.h5"))) == 5
+    assert len(list(caches.glob("*.h5"))) == 10
     assert "Nothing to be done" in snakemake(project, "-n", "results/cache/synthetic.done").stdout
 
 
 @pytest.mark.slow
 def test_studies_run_on_synthetic_data(tmp_path):
     config = small_config()
-    config["studies"] = {"n_pairs": None, "k_values": [10, 20], "correlation": {"snapshot_every": 5},
+    config["studies"] = {"n_pairs": None, "preset": None, "k_values": [10, 20], "correlation": {"snapshot_every": 5},
                          "texture": {"n_pairs": 1, "methods": ["surfmnet_sub", "surfmnet_all_zo"]}}
+    config["studies"]["training"] = {"seconds": 3, "n_pairs": 1, "snapshots": 2, "preset": None,
+                                     "variants": {"plain": {}, "identity_start": {"zero_init": True}}}
     config["presets"]["smoke"]["n_steps"] = 15
     project = make_project(tmp_path, config)
     studies = project / "results" / "studies" / "synthetic"
     targets = [str(studies.relative_to(project) / t) for t in
-               ("ablation.md", "k_sensitivity.png", "correlation.png", "texture")]
+               ("ablation.md", "k_sensitivity.png", "correlation.png", "texture", "training.md")]
     snakemake(project, *targets)
     ablation = (studies / "ablation.md").read_text()
     assert ablation.count("\n| E") == 9 and "| E1+E2+E3+E4 |" in ablation and "0.044" in ablation
@@ -215,6 +238,13 @@ def test_studies_run_on_synthetic_data(tmp_path):
     assert (studies / "k_sensitivity.csv").read_text().splitlines()[0] == "k,mean,p95,max"
     corr = json.loads((studies / "correlation.json").read_text())
     assert corr["steps"] == [5, 10, 15] and -1 <= corr["pearson_r"] <= 1
+    training = (studies / "training.md").read_text()
+    assert "| `plain` |" in training and "| `identity_start` |" in training and "3 s per variant" in training
+    assert (studies / "training.png").is_file()
+    assert (studies / "training.csv").read_text().splitlines()[0].startswith("variant,rank,mean")
+    curve = json.loads((studies / "training" / "plain" / "curve.json").read_text())
+    assert len(curve) >= 2 and all(0 <= p["mean"] < 1 for p in curve)
+    assert curve[-1]["step"] == 15 or curve[-1]["seconds"] >= 3  # the schedule or the budget ended it
     pictures = list((studies / "texture").glob("*.png"))
     assert [p.name for p in pictures] == ["shape_003__shape_004.png"]
     # the captioned report of the studies (the command the README gives)
@@ -234,3 +264,57 @@ def test_cross_dataset_setting_trains_on_the_other_dataset(tmp_path):
         trimesh.creation.icosphere(2).export(project / "data" / "mine" / "off" / f"blob{i}.off")
     out = snakemake(project, "-n", "results/models/cross/surfmnet_sub.pt").stdout
     assert "results/cache/synthetic/shape_000.h5" in out and "results/cache/cross/blob0.h5" not in out
+
+
+def planned_resources(proc_stdout: str) -> dict[str, dict[str, str]]:
+    """The resources of the first planned job of each rule, from a dry run's output."""
+    out, rule = {}, None
+    for line in proc_stdout.splitlines():
+        if line.startswith(("rule ", "localrule ")):
+            rule = line.split()[1].rstrip(":")
+        elif line.strip().startswith("resources:") and rule and rule not in out:
+            out[rule] = dict(item.strip().split("=", 1) for item in line.split(":", 1)[1].split(",") if "=" in item)
+    return out
+
+
+def test_documented_cluster_command_applies_the_cluster_profile(tmp_path):
+    """`snakemake --profile workflow/profiles/slurm ...` (README) plans with the profile's resources,
+    not the rules' local defaults, though the default workflow profile is loaded as well."""
+    project = make_project(tmp_path)
+    proc = subprocess.run([*SNAKEMAKE, "--profile", "workflow/profiles/slurm", "-n", "results/synthetic"],
+                          cwd=project, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+    cluster = planned_resources(proc.stdout)
+    assert cluster["train"]["mem_mb"] == "16000" and cluster["train"]["runtime"] == "240"
+    assert cluster["train"]["gpu"] == "1"
+    assert cluster["evaluate"]["mem_mb"] == "8000" and cluster["geodesics"]["mem_mb"] == "4000"
+    local = planned_resources(snakemake(project, "-n", "results/synthetic").stdout)
+    assert local["train"]["mem_mb"] == "4000" and "gpu" not in local["train"]
+
+
+def test_config_defaults_come_from_the_schema_and_mistakes_name_the_key(tmp_path):
+    config = small_config()
+    del config["evaluate"]["icp_iters"]  # a default from the schema
+    del config["studies"]
+    project = make_project(tmp_path, config)
+    assert planned_jobs(project)["evaluate"] == 6
+    for key, value, expected in [
+        ("train", {"preset": "nope"}, "train.preset"),
+        ("evaluate", {"methods": ["surfmnet_sub", "magic"]}, "evaluate.methods[1]"),
+        ("evaluate", {"fmap_k": 500}, "evaluate.fmap_k"),
+    ]:
+        bad = small_config()
+        bad[key] = {**bad[key], **value}
+        if key == "evaluate" and "fmap_k" in value:
+            bad["evaluate"]["methods"] = ["fmap_basic"]
+        (project / "config" / "config.yaml").write_text(yaml.safe_dump(bad))
+        proc = snakemake(project, "-n", check=False)
+        assert proc.returncode != 0 and expected in proc.stdout + proc.stderr, (expected, proc.stderr[-1500:])
+
+
+def test_report_of_methods_without_training_needs_only_the_test_shapes(tmp_path):
+    config = small_config()
+    config["evaluate"]["methods"] = ["fmap_basic"]
+    project = make_project(tmp_path, config)
+    jobs = planned_jobs(project, "results/synthetic")
+    assert "train" not in jobs and jobs["cache"] == 2 and jobs["evaluate"] == 1 and jobs["report"] == 1

@@ -1,20 +1,20 @@
-# Software of every rule (used with `snakemake --use-conda`); mirrors environment.yml.
-# The rule scripts import the surfmnet package from this repository checkout.
+# Software of every rule (used with `snakemake --use-conda`): the runtime part of environment.yml,
+# same floors and ceilings. The rule scripts import the surfmnet package from this repository checkout.
 channels:
   - conda-forge
-  - bioconda
+  - nodefaults
 dependencies:
   - python=3.11
-  - numpy>=1.24
-  - scipy>=1.10
-  - pytorch>=2.1
-  - trimesh>=4.0
-  - h5py>=3.8
-  - matplotlib>=3.7
-  - tqdm>=4.60
-  - pyyaml>=6.0
+  - numpy>=1.24,<3
+  - scipy>=1.10,<2
+  - "pytorch >=2.1,<3 cpu*"
+  - trimesh>=4.0,<6
+  - h5py>=3.8,<4
+  - matplotlib-base>=3.7,<4
+  - tqdm>=4.60,<5
+  - pyyaml>=6.0,<7
   - pip
   - pip:
       - pymeshlab>=2023.12
-      - potpourri3d>=1.0
-      - robust-laplacian>=0.2.7
+      - potpourri3d>=1.0,<2
+      - robust-laplacian>=0.2.7,<2

@@ -6,22 +6,31 @@ from snakemake.utils import min_version, validate
 
 min_version("8.0")
 
-validate(config, "../schemas/config.schema.yaml")
+validate(config, "../schemas/config.schema.yaml")  # the schema fills in every default
 
-# the package lives next to workflow/; an editable install makes this a no-op
+# the package lives next to workflow/; an editable install makes this a no-op. Only torch-free
+# modules are imported here: every Snakemake invocation (and every cluster job) parses this file.
 sys.path.insert(0, str(Path(workflow.basedir).parent))
+from surfmnet.codeversion import code_version  # noqa: E402
 from surfmnet.datasets import NAME_PATTERN, resolve_datasets  # noqa: E402
-from surfmnet.evaluate import parse_method  # noqa: E402
+from surfmnet.methods import METHOD_PATTERN, parse_method  # noqa: E402
+from surfmnet.settings import basis_sizes, check_config, named_preset  # noqa: E402
 from surfmnet.studies import ABLATION_VARIANTS, describe_schedule, variant_slug  # noqa: E402
+
+check_config(config)
 
 DATASETS = resolve_datasets(config, root=".")
 GENERATED = [name for name, d in DATASETS.items() if d.generator is not None]
 SETTINGS = ("sub", "all")
 REFINEMENTS = ("", "_icp")
-METHOD_PATTERN = "(?:surfmnet_(?:sub|all)|fmap_ours_opt_(?:sub|all)|fmap_basic|fmnet)(?:_icp|_zo)?"
 
 
 ABLATION_SLUGS = {name: variant_slug(name) for name in ABLATION_VARIANTS}
+
+
+def code(script):
+    """Version of the package code a rule's script runs: a param, so that editing that code re-runs it."""
+    return code_version(Path(workflow.basedir) / "scripts" / f"{script}.py")
 
 
 def _alternation(names):
@@ -95,60 +104,101 @@ def model_input(wildcards):
 
 def preset(wildcards):
     """The training preset of the wildcards' dataset (its own `preset`, else `train.preset`)."""
-    return _named_preset(dataset_of(wildcards).preset or config["train"]["preset"], "train.preset")
+    ds = dataset_of(wildcards)
+    if ds.preset:
+        return named_preset(config, ds.preset, f"datasets.{ds.name}.preset")
+    return named_preset(config, config["train"]["preset"], "train.preset")
+
+
+def k_sizes(wildcards, chosen=None, studies=False):
+    """Every basis size of the wildcards' dataset (surfmnet.settings.basis_sizes)."""
+    ds = dataset_of(wildcards)
+    return basis_sizes(config, chosen or preset(wildcards), ds.preprocess["k_eig"], ds.name, studies=studies)
 
 
 def optimisation_k(wildcards):
-    """Basis size of the fmap_* optimisation (`evaluate.fmap_k`, else the preset's K).
-
-    Other methods read K from their checkpoint; they get the preset's K, unused, as before.
-    """
-    fmap_k = config["evaluate"].get("fmap_k")
-    if fmap_k and parse_method(wildcards.method)["optimise"]:
-        return fmap_k
-    return preset(wildcards).get("k_eig", config["model"]["k_eig"])
+    """Basis size of the fmap_* optimisation; other methods read K from their checkpoint."""
+    return k_sizes(wildcards)["fmap"]
 
 
 def study_preset(wildcards):
     """The preset study variants train with: `studies.preset`, else the dataset's own."""
-    name = config["studies"].get("preset")
-    return _named_preset(name, "studies.preset") if name else preset(wildcards)
+    name = config["studies"]["preset"]
+    return named_preset(config, name, "studies.preset") if name else preset(wildcards)
 
 
 def study_schedule(wildcards, with_k):
     """The studies' schedule in words (named in their tables and plots)."""
     chosen = study_preset(wildcards)
-    k_eig = chosen.get("k_eig", config["model"]["k_eig"]) if with_k else None
+    k_eig = k_sizes(wildcards, chosen)["model"] if with_k else None
     return describe_schedule(chosen, k_eig=k_eig, n_pairs=len(study_pairs(dataset_of(wildcards))))
 
 
-def _named_preset(name, key):
-    if name not in config["presets"]:
-        raise ValueError(f"{key} {name!r} is not one of the presets {sorted(config['presets'])}")
-    return dict(config["presets"][name], name=name)
+def models_for(ds):
+    """Checkpoint stems the dataset's methods need."""
+    return sorted({model_of(m) for m in methods_for(ds)} - {None})
+
+
+def built_shapes(ds):
+    """Shapes whose caches the requested methods read: the test shapes and any model's training shapes."""
+    shapes = set(ds.test)
+    for model in models_for(ds):
+        if ds.train_from is None:
+            shapes |= set(ds.shapes_for("all" if model.endswith("_all") else "sub"))
+    return sorted(shapes)
 
 
 def report_inputs(w):
-    methods = methods_for(dataset_of(w))
-    models = sorted({model_of(m) for m in methods} - {None})
+    ds = dataset_of(w)
     return {
-        "evals": [f"results/eval/{w.dataset}/{m}" for m in methods],
-        "train_benchmarks": [f"results/benchmarks/{w.dataset}/train/{m}.tsv" for m in models],
+        "evals": [f"results/eval/{w.dataset}/{m}" for m in methods_for(ds)],
+        "train_benchmarks": [f"results/benchmarks/{w.dataset}/train/{m}.tsv" for m in models_for(ds)],
+        "train_logs": [f"results/models/{w.dataset}/{m}.csv" for m in models_for(ds)],
+        "preprocess_benchmarks": [
+            f"results/benchmarks/{w.dataset}/{rule}/{s}.tsv"
+            for s in built_shapes(ds)
+            for rule in ("prepare_mesh", "spectral", "cache")
+        ],
+        "geodesic_benchmarks": [f"results/benchmarks/{w.dataset}/geodesics/{s}.tsv" for s in evaluated_shapes(ds)],
     }
 
 
 def study_overrides(study, variant):
-    """Model fields a study variant changes: the penalty switches or the basis size."""
+    """Model and schedule fields a study variant changes."""
     if study == "ablation":
         by_slug = {slug: name for name, slug in ABLATION_SLUGS.items()}
         return {"enabled": list(ABLATION_VARIANTS[by_slug[variant]])}
     if study == "k_sensitivity":
         return {"k_eig": int(variant.lstrip("k"))}
+    if study == "training":
+        return dict(
+            config["studies"]["training"]["variants"][variant], max_seconds=config["studies"]["training"]["seconds"]
+        )
+    if study == "correlation":
+        return {}
     raise ValueError(f"unknown study {study!r}")
+
+
+def study_snapshots(study, variant):
+    """Snapshots a study variant keeps: by steps (correlation) or by wall-clock time (training)."""
+    if study == "correlation":
+        return {"every": config["studies"]["correlation"]["snapshot_every"]}
+    if study == "training":
+        training = config["studies"]["training"]
+        return {"seconds": training["seconds"] / training["snapshots"]}
+    return {}
+
+
+def study_variant_pairs(wildcards):
+    """Test pairs a study's variants are evaluated on."""
+    ds = dataset_of(wildcards)
+    if wildcards.study == "training":
+        return ds.match_pairs()[: config["studies"]["training"]["n_pairs"]]
+    return study_pairs(ds)
 
 
 def study_pairs(ds):
     """Test pairs the studies evaluate on: all, or the first `studies.n_pairs`."""
-    n = config["studies"].get("n_pairs")
+    n = config["studies"]["n_pairs"]
     pairs = ds.match_pairs()
     return pairs[:n] if n else pairs

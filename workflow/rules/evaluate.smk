@@ -8,7 +8,17 @@ rule evaluate:
         geodesics=lambda w: geodesic_files(w.dataset, evaluated_shapes(dataset_of(w))),
     output:
         directory("results/eval/{dataset}/{method}"),
+    log:
+        "logs/{dataset}/evaluate/{method}.log",
+    benchmark:
+        "results/benchmarks/{dataset}/evaluate/{method}.tsv"
+    conda:
+        "../envs/surfmnet.yaml"
+    threads: 2
+    resources:
+        mem_mb=4000,
     params:
+        code=code("evaluate"),
         test=lambda w: dataset_of(w).test,
         pairs=lambda w: dataset_of(w).match_pairs(),
         evaluated=lambda w: evaluated_shapes(dataset_of(w)),
@@ -17,13 +27,7 @@ rule evaluate:
         fmap_basic_iters=config["evaluate"]["fmap_basic_iters"],
         k_eig=lambda w: optimisation_k(w),
         descriptor=config["train"]["descriptor"],
-        device=config["train"].get("device", "auto"),
-    conda:
-        "../envs/surfmnet.yaml"
-    log:
-        "logs/{dataset}/evaluate/{method}.log",
-    benchmark:
-        "results/benchmarks/{dataset}/evaluate/{method}.tsv"
+        device=config["train"]["device"],
     script:
         "../scripts/evaluate.py"
 
@@ -39,17 +43,14 @@ rule report:
             category="Results",
             subcategory="{dataset}",
         ),
-    params:
-        methods=lambda w: methods_for(dataset_of(w)),
-        models=lambda w: sorted({model_of(m) for m in methods_for(dataset_of(w))} - {None}),
-        preprocess_benchmarks=lambda w: [f"results/benchmarks/{w.dataset}/{r}/{s}.tsv"
-                                         for s in dataset_of(w).shapes for r in ("prepare_mesh", "spectral", "cache")],
-        geodesic_benchmarks=lambda w: [f"results/benchmarks/{w.dataset}/geodesics/{s}.tsv"
-                                       for s in evaluated_shapes(dataset_of(w))],
-        curve_max=config["evaluate"]["curve_max"],
-    conda:
-        "../envs/surfmnet.yaml"
     log:
         "logs/{dataset}/report.log",
+    conda:
+        "../envs/surfmnet.yaml"
+    params:
+        code=code("report"),
+        methods=lambda w: methods_for(dataset_of(w)),
+        models=lambda w: models_for(dataset_of(w)),
+        curve_max=config["evaluate"]["curve_max"],
     script:
         "../scripts/report.py"

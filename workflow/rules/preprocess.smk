@@ -5,17 +5,18 @@ rule synthetic_shape:
     output:
         mesh=f"{config['data_dir']}/{{dataset}}/off/{{shape}}.off",
         corres=f"{config['data_dir']}/{{dataset}}/corres/{{shape}}.vts",
+    log:
+        "logs/{dataset}/synthetic_shape/{shape}.log",
     wildcard_constraints:
         dataset=_alternation(GENERATED),
         shape=r"shape_\d+",
+    conda:
+        "../envs/surfmnet.yaml"
     params:
+        code=code("synthetic_shape"),
         generator=lambda w: dataset_of(w).generator,
         index=lambda w: int(w.shape.split("_")[1]),
         out_dir=lambda w: str(dataset_of(w).path),
-    conda:
-        "../envs/surfmnet.yaml"
-    log:
-        "logs/{dataset}/synthetic_shape/{shape}.log",
     script:
         "../scripts/synthetic_shape.py"
 
@@ -26,16 +27,17 @@ rule prepare_mesh:
         gt=gt_file,
     output:
         "results/mesh/{dataset}/{shape}.h5",
-    params:
-        ground_truth=lambda w: dataset_of(w).ground_truth,
-        remesh_target=lambda w: dataset_of(w).remesh_target,
-        laplacian=lambda w: prep(w, "laplacian"),
-    conda:
-        "../envs/surfmnet.yaml"
     log:
         "logs/{dataset}/prepare_mesh/{shape}.log",
     benchmark:
         "results/benchmarks/{dataset}/prepare_mesh/{shape}.tsv"
+    conda:
+        "../envs/surfmnet.yaml"
+    params:
+        code=code("prepare_mesh"),
+        ground_truth=lambda w: dataset_of(w).ground_truth,
+        remesh_target=lambda w: dataset_of(w).remesh_target,
+        laplacian=lambda w: prep(w, "laplacian"),
     script:
         "../scripts/prepare_mesh.py"
 
@@ -45,15 +47,16 @@ rule spectral:
         "results/mesh/{dataset}/{shape}.h5",
     output:
         "results/spectral/{dataset}/{shape}.h5",
-    params:
-        k=lambda w: prep(w, "k_eig"),
-        laplacian=lambda w: prep(w, "laplacian"),
-    conda:
-        "../envs/surfmnet.yaml"
     log:
         "logs/{dataset}/spectral/{shape}.log",
     benchmark:
         "results/benchmarks/{dataset}/spectral/{shape}.tsv"
+    conda:
+        "../envs/surfmnet.yaml"
+    params:
+        code=code("spectral"),
+        k=lambda w: prep(w, "k_eig"),
+        laplacian=lambda w: prep(w, "laplacian"),
     script:
         "../scripts/spectral.py"
 
@@ -64,16 +67,17 @@ rule cache:
         spectral="results/spectral/{dataset}/{shape}.h5",
     output:
         "results/cache/{dataset}/{shape}.h5",
-    params:
-        shot=lambda w: prep(w, "shot"),
-        wks=lambda w: prep(w, "wks"),
-        hks=lambda w: prep(w, "hks"),
-    conda:
-        "../envs/surfmnet.yaml"
     log:
         "logs/{dataset}/cache/{shape}.log",
     benchmark:
         "results/benchmarks/{dataset}/cache/{shape}.tsv"
+    conda:
+        "../envs/surfmnet.yaml"
+    params:
+        code=code("cache"),
+        shot=lambda w: prep(w, "shot"),
+        wks=lambda w: prep(w, "wks"),
+        hks=lambda w: prep(w, "hks"),
     script:
         "../scripts/cache.py"
 
@@ -83,14 +87,17 @@ rule geodesics:
         "results/mesh/{dataset}/{shape}.h5",
     output:
         "results/geodesics/{dataset}/{shape}.h5",
-    params:
-        method=lambda w: prep(w, "geodesics")["method"],
-    conda:
-        "../envs/surfmnet.yaml"
     log:
         "logs/{dataset}/geodesics/{shape}.log",
     benchmark:
         "results/benchmarks/{dataset}/geodesics/{shape}.tsv"
+    conda:
+        "../envs/surfmnet.yaml"
+    resources:
+        mem_mb=1500,
+    params:
+        code=code("geodesics"),
+        method=lambda w: prep(w, "geodesics")["method"],
     script:
         "../scripts/geodesics.py"
 

@@ -1,61 +1,94 @@
 # Opt-in studies (not part of `rule all`), each its own target under results/studies/<dataset>/:
-#   results/studies/<d>/ablation.md      penalty subsets (paper: Table 1 and supplementary table)
+#   results/studies/<d>/ablation.md         penalty subsets (paper: Table 1 and supplementary table)
 #   results/studies/<d>/k_sensitivity.png   K in config studies.k_values (supplementary figure)
-#   results/studies/<d>/correlation.png  unsupervised loss vs true error over training
-#   results/studies/<d>/texture          texture-transfer pictures for a few test pairs
+#   results/studies/<d>/correlation.png     unsupervised loss vs true error over training
+#   results/studies/<d>/training.md         loss conventions, initialisation and schedule under one budget
+#   results/studies/<d>/texture             texture-transfer pictures for a few test pairs
 # All train on the train split (setting `sub`) with `studies.preset` (else the dataset's preset).
 
 
-rule train_variant:
+use rule train as train_variant with:
     input:
         lambda w: cache_files(w.dataset, dataset_of(w).train),
     output:
         model="results/studies/{dataset}/{study}/{variant}/model.pt",
         log_csv="results/studies/{dataset}/{study}/{variant}/train.csv",
-    wildcard_constraints:
-        study="ablation|k_sensitivity",
-    params:
-        model=config["model"],
-        preset=lambda w: study_preset(w),
-        seed=config["train"]["seed"],
-        descriptor=config["train"]["descriptor"],
-        device=config["train"].get("device", "auto"),
-        overrides=lambda w: study_overrides(w.study, w.variant),
-        resume="results/studies/{dataset}/{study}/{variant}/resume.pt",
-    conda:
-        "../envs/surfmnet.yaml"
+        snapshots=directory("results/studies/{dataset}/{study}/{variant}/snapshots"),
     log:
         "logs/{dataset}/studies/{study}/{variant}/train.log",
     benchmark:
         "results/benchmarks/{dataset}/studies/{study}/{variant}/train.tsv"
-    script:
-        "../scripts/train.py"
+    wildcard_constraints:
+        study="ablation|k_sensitivity|training|correlation",
+    params:
+        code=code("train"),
+        model=config["model"],
+        preset=lambda w: study_preset(w),
+        seed=config["train"]["seed"],
+        descriptor=config["train"]["descriptor"],
+        device=config["train"]["device"],
+        overrides=lambda w: study_overrides(w.study, w.variant),
+        snapshots=lambda w: study_snapshots(w.study, w.variant),
+        resume="results/studies/{dataset}/{study}/{variant}/resume.pt",
 
 
-rule evaluate_variant:
+use rule evaluate as evaluate_variant with:
     input:
         model="results/studies/{dataset}/{study}/{variant}/model.pt",
         caches=lambda w: cache_files(w.dataset, dataset_of(w).test),
         geodesics=lambda w: geodesic_files(w.dataset, evaluated_shapes(dataset_of(w))),
     output:
         directory("results/studies/{dataset}/{study}/{variant}/eval"),
-    wildcard_constraints:
-        study="ablation|k_sensitivity",
-    params:
-        method="surfmnet_sub",
-        test=lambda w: dataset_of(w).test,
-        pairs=lambda w: study_pairs(dataset_of(w)),
-        evaluated=lambda w: evaluated_shapes(dataset_of(w)),
-        descriptor=config["train"]["descriptor"],
-        device=config["train"].get("device", "auto"),
-    conda:
-        "../envs/surfmnet.yaml"
     log:
         "logs/{dataset}/studies/{study}/{variant}/evaluate.log",
     benchmark:
         "results/benchmarks/{dataset}/studies/{study}/{variant}/evaluate.tsv"
+    wildcard_constraints:
+        study="ablation|k_sensitivity",
+    params:
+        code=code("evaluate"),
+        method="surfmnet_sub",
+        test=lambda w: dataset_of(w).test,
+        pairs=lambda w: study_pairs(dataset_of(w)),
+        evaluated=lambda w: evaluated_shapes(dataset_of(w)),
+        icp_iters=config["evaluate"]["icp_iters"],
+        zoomout=config["evaluate"]["zoomout"],
+        fmap_basic_iters=config["evaluate"]["fmap_basic_iters"],
+        k_eig=lambda w: optimisation_k(w),
+        descriptor=config["train"]["descriptor"],
+        device=config["train"]["device"],
+
+
+rule evaluate_snapshots:
+    """Every snapshot of a study run and its final model on the study's test pairs (a curve)."""
+    input:
+        model="results/studies/{dataset}/{study}/{variant}/model.pt",
+        snapshots="results/studies/{dataset}/{study}/{variant}/snapshots",
+        caches=lambda w: cache_files(w.dataset, dataset_of(w).test),
+        geodesics=lambda w: geodesic_files(w.dataset, evaluated_shapes(dataset_of(w))),
+    output:
+        curve="results/studies/{dataset}/{study}/{variant}/curve.json",
+        evals=directory("results/studies/{dataset}/{study}/{variant}/snapshot_evals"),
+    log:
+        "logs/{dataset}/studies/{study}/{variant}/evaluate_snapshots.log",
+    benchmark:
+        "results/benchmarks/{dataset}/studies/{study}/{variant}/evaluate_snapshots.tsv"
+    wildcard_constraints:
+        study="training|correlation",
+    conda:
+        "../envs/surfmnet.yaml"
+    threads: 2
+    resources:
+        mem_mb=4000,
+    params:
+        code=code("evaluate_snapshots"),
+        test=lambda w: dataset_of(w).test,
+        evaluated=lambda w: evaluated_shapes(dataset_of(w)),
+        pairs=study_variant_pairs,
+        descriptor=config["train"]["descriptor"],
+        device=config["train"]["device"],
     script:
-        "../scripts/evaluate_variant.py"
+        "../scripts/evaluate_snapshots.py"
 
 
 rule ablation_study:
@@ -64,66 +97,108 @@ rule ablation_study:
     output:
         md="results/studies/{dataset}/ablation.md",
         csv="results/studies/{dataset}/ablation.csv",
-        png=report("results/studies/{dataset}/ablation.png", caption="../report/ablation.rst",
-                   category="Studies", subcategory="{dataset}"),
-    params:
-        names=list(ABLATION_SLUGS),
-        schedule=lambda w: study_schedule(w, with_k=True),
-    conda:
-        "../envs/surfmnet.yaml"
+        png=report(
+            "results/studies/{dataset}/ablation.png",
+            caption="../report/ablation.rst",
+            category="Studies",
+            subcategory="{dataset}",
+        ),
     log:
         "logs/{dataset}/studies/ablation.log",
+    conda:
+        "../envs/surfmnet.yaml"
+    params:
+        code=code("study_report"),
+        names=list(ABLATION_SLUGS),
+        schedule=lambda w: study_schedule(w, with_k=True),
     script:
         "../scripts/study_report.py"
 
 
 rule k_sensitivity_study:
     input:
-        lambda w: [f"results/studies/{w.dataset}/k_sensitivity/k{k}/eval" for k in config["studies"]["k_values"]],
+        lambda w: [
+            f"results/studies/{w.dataset}/k_sensitivity/k{k}/eval"
+            for k in config["studies"]["k_values"]
+            if k_sizes(w, study_preset(w), studies=True)
+        ],
     output:
-        png=report("results/studies/{dataset}/k_sensitivity.png", caption="../report/k_sensitivity.rst",
-                   category="Studies", subcategory="{dataset}"),
+        png=report(
+            "results/studies/{dataset}/k_sensitivity.png",
+            caption="../report/k_sensitivity.rst",
+            category="Studies",
+            subcategory="{dataset}",
+        ),
         csv="results/studies/{dataset}/k_sensitivity.csv",
-    params:
-        names=config["studies"]["k_values"],
-        schedule=lambda w: study_schedule(w, with_k=False),
-    conda:
-        "../envs/surfmnet.yaml"
     log:
         "logs/{dataset}/studies/k_sensitivity.log",
+    conda:
+        "../envs/surfmnet.yaml"
+    params:
+        code=code("study_report"),
+        names=config["studies"]["k_values"],
+        schedule=lambda w: study_schedule(w, with_k=False),
+    script:
+        "../scripts/study_report.py"
+
+
+rule training_study:
+    input:
+        curves=lambda w: [
+            f"results/studies/{w.dataset}/training/{v}/curve.json" for v in config["studies"]["training"]["variants"]
+        ],
+        logs=lambda w: [
+            f"results/studies/{w.dataset}/training/{v}/train.csv" for v in config["studies"]["training"]["variants"]
+        ],
+    output:
+        md="results/studies/{dataset}/training.md",
+        csv="results/studies/{dataset}/training.csv",
+        png=report(
+            "results/studies/{dataset}/training.png",
+            caption="../report/training.rst",
+            category="Studies",
+            subcategory="{dataset}",
+        ),
+    log:
+        "logs/{dataset}/studies/training.log",
+    conda:
+        "../envs/surfmnet.yaml"
+    params:
+        code=code("study_report"),
+        names=list(config["studies"]["training"]["variants"]),
+        overrides=config["studies"]["training"]["variants"],
+        schedule=lambda w: study_schedule(w, with_k=True)
+        + f", {config['studies']['training']['seconds']:g} s per variant",
     script:
         "../scripts/study_report.py"
 
 
 rule correlation_study:
     input:
-        caches=lambda w: cache_files(w.dataset, dataset_of(w).train + dataset_of(w).test),
-        geodesics=lambda w: geodesic_files(w.dataset, evaluated_shapes(dataset_of(w))),
+        curve="results/studies/{dataset}/correlation/default/curve.json",
+        log_csv="results/studies/{dataset}/correlation/default/train.csv",
+        model="results/studies/{dataset}/correlation/default/model.pt",
+        caches=lambda w: cache_files(w.dataset, dataset_of(w).test),
     output:
-        png=report("results/studies/{dataset}/correlation.png", caption="../report/correlation.rst",
-                   category="Studies", subcategory="{dataset}"),
+        png=report(
+            "results/studies/{dataset}/correlation.png",
+            caption="../report/correlation.rst",
+            category="Studies",
+            subcategory="{dataset}",
+        ),
         json="results/studies/{dataset}/correlation.json",
-        log_csv="results/studies/{dataset}/correlation/train.csv",
-        snapshots=directory("results/studies/{dataset}/correlation/snapshots"),
-    params:
-        model=config["model"],
-        preset=lambda w: study_preset(w),
-        seed=config["train"]["seed"],
-        descriptor=config["train"]["descriptor"],
-        device=config["train"].get("device", "auto"),
-        train=lambda w: dataset_of(w).train,
-        test=lambda w: dataset_of(w).test,
-        evaluated=lambda w: evaluated_shapes(dataset_of(w)),
-        pairs=lambda w: study_pairs(dataset_of(w)),
-        every=config["studies"]["correlation"]["snapshot_every"],
-    conda:
-        "../envs/surfmnet.yaml"
     log:
         "logs/{dataset}/studies/correlation.log",
-    benchmark:
-        "results/benchmarks/{dataset}/studies/correlation.tsv"
+    conda:
+        "../envs/surfmnet.yaml"
+    params:
+        code=code("study_report"),
+        test=lambda w: dataset_of(w).test,
+        pairs=lambda w: study_pairs(dataset_of(w)),
+        descriptor=config["train"]["descriptor"],
+        seed=config["train"]["seed"],
     script:
-        "../scripts/correlation_study.py"
+        "../scripts/study_report.py"
 
 
 rule texture_study:
@@ -131,15 +206,21 @@ rule texture_study:
         evals=lambda w: [f"results/eval/{w.dataset}/{m}" for m in config["studies"]["texture"]["methods"]],
         caches=lambda w: cache_files(w.dataset, dataset_of(w).test),
     output:
-        report(directory("results/studies/{dataset}/texture"), patterns=["{name}.png"],
-               caption="../report/texture.rst", category="Studies", subcategory="{dataset}"),
+        report(
+            directory("results/studies/{dataset}/texture"),
+            patterns=["{name}.png"],
+            caption="../report/texture.rst",
+            category="Studies",
+            subcategory="{dataset}",
+        ),
+    log:
+        "logs/{dataset}/studies/texture.log",
+    conda:
+        "../envs/surfmnet.yaml"
     params:
+        code=code("texture_study"),
         methods=config["studies"]["texture"]["methods"],
         test=lambda w: dataset_of(w).test,
         pairs=lambda w: dataset_of(w).match_pairs()[: config["studies"]["texture"]["n_pairs"]],
-    conda:
-        "../envs/surfmnet.yaml"
-    log:
-        "logs/{dataset}/studies/texture.log",
     script:
         "../scripts/texture_study.py"

@@ -8,19 +8,23 @@ rule train:
     output:
         model="results/models/{dataset}/surfmnet_{setting}.pt",
         log_csv="results/models/{dataset}/surfmnet_{setting}.csv",
-    params:
-        model=config["model"],
-        preset=lambda w: preset(w),
-        seed=config["train"]["seed"],
-        descriptor=config["train"]["descriptor"],
-        device=config["train"].get("device", "auto"),
-        resume="results/models/{dataset}/resume_{setting}.pt",
-    conda:
-        "../envs/surfmnet.yaml"
     log:
         "logs/{dataset}/train/{setting}.log",
     benchmark:
         "results/benchmarks/{dataset}/train/surfmnet_{setting}.tsv"
+    conda:
+        "../envs/surfmnet.yaml"
+    threads: 2
+    resources:
+        mem_mb=4000,
+    params:
+        code=code("train"),
+        model=config["model"],
+        preset=lambda w: preset(w),
+        seed=config["train"]["seed"],
+        descriptor=config["train"]["descriptor"],
+        device=config["train"]["device"],
+        resume="results/models/{dataset}/resume_{setting}.pt",
     script:
         "../scripts/train.py"
 
@@ -34,18 +38,22 @@ rule train_fmnet:
     output:
         model="results/models/{dataset}/fmnet.pt",
         log_csv="results/models/{dataset}/fmnet.csv",
-    params:
-        model=config["model"],
-        preset=lambda w: preset(w),
-        seed=config["train"]["seed"],
-        descriptor=config["train"]["descriptor"],
-        device=config["train"].get("device", "auto"),
-        resume="results/models/{dataset}/resume_fmnet.pt",
-    conda:
-        "../envs/surfmnet.yaml"
     log:
         "logs/{dataset}/train/fmnet.log",
     benchmark:
         "results/benchmarks/{dataset}/train/fmnet.tsv"
+    conda:
+        "../envs/surfmnet.yaml"
+    threads: 2
+    resources:
+        mem_mb=4000,
+    params:
+        code=code("train_fmnet"),
+        model=config["model"],
+        preset=lambda w: preset(w),
+        seed=config["train"]["seed"],
+        descriptor=config["train"]["descriptor"],
+        device=config["train"]["device"],
+        resume="results/models/{dataset}/resume_fmnet.pt",
     script:
         "../scripts/train_fmnet.py"

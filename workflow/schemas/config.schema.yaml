@@ -1,8 +1,11 @@
 $schema: "https://json-schema.org/draft/2020-12/schema"
-description: surfmnet workflow configuration (config/config.yaml)
+description: >
+  surfmnet workflow configuration (config/config.yaml). This schema owns every key: its type,
+  its default (filled in by `validate`) and what it means. Checks that refer to other keys
+  (preset names, method names, basis sizes against the stored eigenpairs) are in
+  surfmnet/settings.py and name the key they reject.
 type: object
 additionalProperties: false
-required: [default_datasets, data_dir, preprocess, train, presets, model, evaluate, studies, datasets]
 $defs:
   name:
     type: string
@@ -12,122 +15,222 @@ $defs:
     items: {type: integer, minimum: 0}
     minItems: 2
     maxItems: 2
+  methods:
+    description: method names <base>[_icp|_zo] (grammar in surfmnet/methods.py, checked by surfmnet/settings.py)
+    type: array
+    items: {type: string}
+  model_fields:
+    # fields of the SURFMNet network and loss (surfmnet.model.SurfmnetConfig); `model` sets them,
+    # a preset may override any of them
+    n_blocks: {type: integer, minimum: 0, description: residual blocks of the descriptor network}
+    activation:
+      enum: [elu, relu_bn]
+      description: elu (the paper's text) or relu_bn (FC-BN-ReLU, the authors' released code)
+    k_eig: {type: integer, minimum: 2, description: basis size K of the network's functional maps}
+    weights:
+      description: w1..w4 of E1 (bijectivity), E2 (orthogonality), E3 (Laplacian), E4 (descriptor products)
+      type: array
+      items: {type: number, minimum: 0}
+      minItems: 4
+      maxItems: 4
+    enabled:
+      description: switches of E1..E4
+      type: array
+      items: {type: boolean}
+      minItems: 4
+      maxItems: 4
+    e4_fraction: {type: number, exclusiveMinimum: 0, maximum: 1, description: fraction of channels E4 draws per step}
+    e4_scale:
+      enum: [full, authors]
+      description: >
+        E4's operators on the sampled vertices: full (sampled mass rescaled by V/n, an estimate of
+        the whole-shape operator) or authors (the sampled mass as it is, as the released code: E4 x (n/V)^2)
+    e4_normalise: {type: boolean, description: E4 on per-channel unit-norm descriptors (scale-free)}
+    e3_evals:
+      enum: [raw, normalised]
+      description: E3 on the stored eigenvalues (raw, the paper) or on lambda / lambda_K per shape
+    zero_init: {type: boolean, description: each residual branch starts at zero (the network starts as the identity)}
 properties:
   default_datasets:
+    description: datasets `snakemake --cores 2` (no target) builds results/<d> for
     type: array
     items: {$ref: "#/$defs/name"}
-  data_dir: {type: string}
+    default: []
+  data_dir:
+    description: folder holding <dataset>/{off|shapes}/*.{off,ply,obj} and optional <dataset>/corres/*.vts
+    type: string
+    default: data
   preprocess:
     type: object
     additionalProperties: false
-    required: [laplacian, k_eig, shot, wks, hks, geodesics]
+    default: {}
     properties:
-      laplacian: {enum: [cotan, robust]}
-      k_eig: {type: integer, minimum: 2, maximum: 1000}
+      laplacian:
+        enum: [cotan, robust]
+        default: cotan
+        description: cotan, or robust (intrinsic Delaunay, for non-manifold input)
+      k_eig:
+        type: integer
+        minimum: 2
+        maximum: 1000
+        default: 150
+        description: eigenpairs stored per shape; every other basis size must fit in it
       shot:
         type: object
         additionalProperties: false
+        default: {}
         properties:
-          radius: {type: number, exclusiveMinimum: 0, maximum: 1}
-          n_bins: {type: integer, minimum: 1, maximum: 64}
+          radius: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.05, description: support radius / sqrt(area)}
+          n_bins: {type: integer, minimum: 1, maximum: 64, default: 11, description: "bins per sector (32 x 11 = 352 dims)"}
       wks:
         type: object
-        properties: {n_energies: {type: integer, minimum: 1}}
+        additionalProperties: false
+        default: {}
+        properties: {n_energies: {type: integer, minimum: 1, default: 100}}
       hks:
         type: object
-        properties: {n_times: {type: integer, minimum: 1}}
+        additionalProperties: false
+        default: {}
+        properties: {n_times: {type: integer, minimum: 1, default: 16}}
       geodesics:
         type: object
-        properties: {method: {enum: [heat, fmm, exact]}}
+        additionalProperties: false
+        default: {}
+        properties: {method: {enum: [heat, fmm, exact], default: heat}}
   train:
     type: object
     additionalProperties: false
-    required: [preset, seed, descriptor]
+    default: {}
     properties:
-      preset: {type: string}
-      seed: {type: integer}
-      descriptor: {enum: [shot, wks, hks]}
-      device: {enum: [auto, cpu, cuda]}
+      preset: {type: string, default: cpu, description: the schedule (a key of `presets`)}
+      seed: {type: integer, default: 0}
+      descriptor: {enum: [shot, wks, hks], default: shot, description: input descriptors of the network}
+      device: {enum: [auto, cpu, cuda], default: auto, description: "auto: CUDA when available"}
   presets:
+    description: training schedules by name; each may also override any `model` field
     type: object
+    default: {}
     additionalProperties:
       type: object
       additionalProperties: false
       required: [batch_size, n_steps, lr, n_samples]
       properties:
-        batch_size: {type: integer, minimum: 1}
+        batch_size: {type: integer, minimum: 1, description: pairs per step}
         n_steps: {type: integer, minimum: 1}
-        lr: {type: number, exclusiveMinimum: 0}
-        n_samples: {type: integer, minimum: 10}
-        checkpoint_every: {type: integer, minimum: 1}
-        k_eig:
-          description: overrides model.k_eig for this schedule
+        lr: {type: number, exclusiveMinimum: 0, description: Adam learning rate}
+        n_samples: {type: integer, minimum: 0, description: "vertices sampled per shape per step (0: every vertex)"}
+        checkpoint_every: {type: integer, minimum: 1, default: 100, description: steps between rolling checkpoints}
+        precision:
+          enum: [float32, bf16]
+          default: float32
+          description: bf16 runs the descriptor network under bfloat16 autocast; maps and losses stay float32
+        max_seconds:
+          type: [number, "null"]
+          exclusiveMinimum: 0
+          default: null
+          description: wall-clock budget of a training run (null - none)
+        grad_norm_every:
           type: integer
-          minimum: 2
-        activation:
-          description: overrides model.activation for this schedule
-          enum: [elu, relu_bn]
+          minimum: 0
+          default: 50
+          description: steps between logged gradient norms of each weighted term (0 - never)
+        n_blocks: {$ref: "#/$defs/model_fields/n_blocks"}
+        activation: {$ref: "#/$defs/model_fields/activation"}
+        k_eig: {$ref: "#/$defs/model_fields/k_eig"}
+        weights: {$ref: "#/$defs/model_fields/weights"}
+        enabled: {$ref: "#/$defs/model_fields/enabled"}
+        e4_fraction: {$ref: "#/$defs/model_fields/e4_fraction"}
+        e4_scale: {$ref: "#/$defs/model_fields/e4_scale"}
+        e4_normalise: {$ref: "#/$defs/model_fields/e4_normalise"}
+        e3_evals: {$ref: "#/$defs/model_fields/e3_evals"}
+        zero_init: {$ref: "#/$defs/model_fields/zero_init"}
   model:
+    description: the SURFMNet network and loss (the `paper` reading by default)
     type: object
     additionalProperties: false
+    default: {}
     properties:
-      n_blocks: {type: integer, minimum: 0}
-      activation: {enum: [elu, relu_bn]}
-      k_eig: {type: integer, minimum: 2}
-      weights:
-        type: array
-        items: {type: number, minimum: 0}
-        minItems: 4
-        maxItems: 4
-      enabled:
-        type: array
-        items: {type: boolean}
-        minItems: 4
-        maxItems: 4
-      e4_fraction: {type: number, exclusiveMinimum: 0, maximum: 1}
+      n_blocks: {$ref: "#/$defs/model_fields/n_blocks", default: 7}
+      activation: {$ref: "#/$defs/model_fields/activation", default: elu}
+      k_eig: {$ref: "#/$defs/model_fields/k_eig", default: 120}
+      weights: {$ref: "#/$defs/model_fields/weights", default: [1000.0, 1000.0, 1.0, 100000.0]}
+      enabled: {$ref: "#/$defs/model_fields/enabled", default: [true, true, true, true]}
+      e4_fraction: {$ref: "#/$defs/model_fields/e4_fraction", default: 0.2}
+      e4_scale: {$ref: "#/$defs/model_fields/e4_scale", default: full}
+      e4_normalise: {$ref: "#/$defs/model_fields/e4_normalise", default: false}
+      e3_evals: {$ref: "#/$defs/model_fields/e3_evals", default: raw}
+      zero_init: {$ref: "#/$defs/model_fields/zero_init", default: false}
   evaluate:
     type: object
     additionalProperties: false
+    default: {}
     properties:
       methods:
-        type: array
-        items: {type: string, pattern: "^(surfmnet_(sub|all)|fmap_ours_opt_(sub|all)|fmap_basic|fmnet)(_icp|_zo)?$"}
-      icp_iters: {type: integer, minimum: 0}
+        $ref: "#/$defs/methods"
+        default: [surfmnet_sub, surfmnet_sub_icp, surfmnet_all, surfmnet_all_icp]
+      icp_iters: {type: integer, minimum: 0, default: 10, description: iterations of spectral ICP (`_icp`)}
       zoomout:
         type: object
         additionalProperties: false
+        default: {}
         properties:
-          k_final: {type: integer, minimum: 2}
-          step: {type: integer, minimum: 1}
-      fmap_basic_iters: {type: integer, minimum: 1}
-      fmap_k: {type: [integer, "null"], minimum: 2}
-      curve_max: {type: number, exclusiveMinimum: 0}
+          k_final: {type: integer, minimum: 2, default: 120, description: "ZoomOut's final K (clamped to preprocess.k_eig)"}
+          step: {type: integer, minimum: 1, default: 5}
+      fmap_basic_iters: {type: integer, minimum: 1, default: 50, description: L-BFGS iterations of fmap_* methods}
+      fmap_k:
+        type: [integer, "null"]
+        minimum: 2
+        default: 120
+        description: "basis of Fmap Basic / Fmap Ours Opt (null: the training preset's K)"
+      curve_max: {type: number, exclusiveMinimum: 0, default: 0.25, description: largest threshold of the error curves}
   studies:
     type: object
     additionalProperties: false
+    default: {}
     properties:
-      n_pairs: {type: [integer, "null"], minimum: 1}
-      preset: {type: [string, "null"]}
+      n_pairs: {type: [integer, "null"], minimum: 1, default: 60, description: "test pairs per variant (null: all)"}
+      preset: {type: [string, "null"], default: quick, description: "schedule of every study run (null: the dataset's)"}
       k_values:
         type: array
         items: {type: integer, minimum: 2}
+        default: [20, 30, 50, 80, 100, 120, 150]
       correlation:
         type: object
-        properties: {snapshot_every: {type: integer, minimum: 1}}
+        additionalProperties: false
+        default: {}
+        properties: {snapshot_every: {type: integer, minimum: 1, default: 25}}
       texture:
         type: object
+        additionalProperties: false
+        default: {}
         properties:
-          n_pairs: {type: integer, minimum: 1}
-          methods: {type: array, items: {type: string}}
+          n_pairs: {type: integer, minimum: 1, default: 3}
+          methods: {$ref: "#/$defs/methods", default: [surfmnet_sub, surfmnet_all]}
+      training:
+        description: the training study (results/studies/<d>/training.md) - variants under one wall-clock budget
+        type: object
+        additionalProperties: false
+        default: {}
+        properties:
+          seconds: {type: number, exclusiveMinimum: 0, default: 300, description: wall-clock budget of each variant}
+          n_pairs: {type: integer, minimum: 1, default: 15, description: test pairs each variant is evaluated on}
+          snapshots: {type: integer, minimum: 1, default: 4, description: points of each convergence curve}
+          variants:
+            description: name -> overrides of model and schedule fields (the preset is `studies.training.preset`)
+            type: object
+            default: {}
+            additionalProperties: {type: object}
+          preset: {type: [string, "null"], default: null, description: "base schedule (null: the dataset's)"}
   datasets:
     type: object
+    default: {}
     propertyNames: {$ref: "#/$defs/name"}
     additionalProperties:
       type: object
       additionalProperties: false
       properties:
-        path: {type: string}
-        ground_truth: {enum: [vts, identity, none]}
+        path: {type: string, description: "dataset folder (default: <data_dir>/<name>)"}
+        ground_truth: {enum: [vts, identity, none], description: "default: vts where corres/ exists, else none"}
         split:
           type: object
           additionalProperties: false

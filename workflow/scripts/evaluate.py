@@ -12,8 +12,10 @@ torch.set_num_threads(snakemake.threads)
 p = snakemake.params
 caches = dict(zip(p.test, snakemake.input.caches))
 geodesics = dict(zip(p.evaluated, snakemake.input.geodesics))
-model = snakemake.input.model[0] if len(snakemake.input.model) else None
-run_rule(snakemake, evaluate_method, snakemake.wildcards.method, model, caches, geodesics,
+model = snakemake.input.get("model")
+model = ([model] if isinstance(model, str) else list(model or [])) or [None]
+method = p.get("method") or snakemake.wildcards.method  # study variants name theirs in params
+run_rule(snakemake, evaluate_method, method, model[0], caches, geodesics,
          [tuple(pair) for pair in p.pairs], snakemake.output[0], icp_iters=p.icp_iters, device=p.device,
          descriptor=p.descriptor, k_eig=p.k_eig, zoomout_k=p.zoomout.get("k_final"),
          zoomout_step=p.zoomout.get("step", 5), fmap_basic_iters=p.fmap_basic_iters)

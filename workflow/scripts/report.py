@@ -8,5 +8,6 @@ from surfmnet.runner import run_rule
 
 p = snakemake.params
 run_rule(snakemake, build_report, snakemake.wildcards.dataset, snakemake.output[0],
-         dict(zip(p.methods, snakemake.input.evals)), p.preprocess_benchmarks, p.geodesic_benchmarks,
-         dict(zip(p.models, snakemake.input.train_benchmarks)), curve_max=p.curve_max)
+         dict(zip(p.methods, snakemake.input.evals)), list(snakemake.input.preprocess_benchmarks),
+         list(snakemake.input.geodesic_benchmarks), dict(zip(p.models, snakemake.input.train_benchmarks)),
+         curve_max=p.curve_max, train_logs=dict(zip(p.models, snakemake.input.train_logs)))

@@ -5,12 +5,19 @@ sys.path.insert(0, str(Path(snakemake.scriptdir).resolve().parents[1]))  # the c
 
 from surfmnet.report import paper_results
 from surfmnet.runner import run_rule
-from surfmnet.studies import ablation_report, k_sensitivity_report
+from surfmnet.studies import ablation_report, correlation_study, k_sensitivity_report, training_report
 
-evals = dict(zip(snakemake.params.names, snakemake.input))
+p, out, dataset = snakemake.params, snakemake.output, snakemake.wildcards.dataset
 if snakemake.rule == "ablation_study":
-    run_rule(snakemake, ablation_report, snakemake.output.md, snakemake.output.csv, evals, paper_results(),
-             snakemake.wildcards.dataset, schedule=snakemake.params.schedule, out_png=snakemake.output.png)
-else:
-    run_rule(snakemake, k_sensitivity_report, snakemake.output.png, snakemake.output.csv, evals,
-             snakemake.wildcards.dataset, schedule=snakemake.params.schedule)
+    run_rule(snakemake, ablation_report, out.md, out.csv, dict(zip(p.names, snakemake.input)), paper_results(),
+             dataset, schedule=p.schedule, out_png=out.png)
+elif snakemake.rule == "k_sensitivity_study":
+    run_rule(snakemake, k_sensitivity_report, out.png, out.csv, dict(zip(p.names, snakemake.input)), dataset,
+             schedule=p.schedule)
+elif snakemake.rule == "training_study":
+    run_rule(snakemake, training_report, out.md, out.csv, out.png, dict(zip(p.names, snakemake.input.curves)),
+             p.overrides, dict(zip(p.names, snakemake.input.logs)), dataset, schedule=p.schedule)
+else:  # correlation_study
+    run_rule(snakemake, correlation_study, out.png, out.json, snakemake.input.curve, snakemake.input.log_csv,
+             snakemake.input.model, dict(zip(p.test, snakemake.input.caches)), [tuple(x) for x in p.pairs], dataset,
+             descriptor=p.descriptor, seed=p.seed)

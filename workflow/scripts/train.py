@@ -13,6 +13,9 @@ p = snakemake.params
 model_config, train_config = configs_from_workflow(p.model, p.preset, p.seed, p.descriptor, p.device,
                                                    overrides=p.get("overrides", {}))
 snapshots = p.get("snapshots", {}) or {}
+snapshot_dir = snakemake.output.get("snapshots")
+if snapshot_dir:
+    Path(snapshot_dir).mkdir(parents=True, exist_ok=True)
 run_rule(snakemake, train, list(snakemake.input), snakemake.output.model, snakemake.output.log_csv,
-         model_config, train_config, resume_path=p.resume, snapshot_dir=snapshots.get("dir"),
-         snapshot_every=snapshots.get("every", 0))
+         model_config, train_config, resume_path=p.resume, snapshot_dir=snapshot_dir,
+         snapshot_every=snapshots.get("every", 0), snapshot_seconds=snapshots.get("seconds", 0.0))

@@ -1,0 +1,15 @@
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(snakemake.scriptdir).resolve().parents[1]))  # the checkout's surfmnet package
+
+import torch
+
+from surfmnet.runner import run_rule
+from surfmnet.studies import evaluate_snapshots
+
+torch.set_num_threads(snakemake.threads)
+p = snakemake.params
+run_rule(snakemake, evaluate_snapshots, snakemake.output.curve, snakemake.input.snapshots, snakemake.input.model,
+         dict(zip(p.test, snakemake.input.caches)), dict(zip(p.evaluated, snakemake.input.geodesics)),
+         [tuple(x) for x in p.pairs], snakemake.output.evals, descriptor=p.descriptor, device=p.device)
