@@ -33,6 +33,18 @@ def code(script):
     return code_version(Path(workflow.basedir) / "scripts" / f"{script}.py")
 
 
+def training_schedule(wildcards):
+    """The training study's base schedule and budget in words."""
+    training = config["studies"]["training"]
+    name = training["preset"]
+    chosen = named_preset(config, name, "studies.training.preset") if name else preset(wildcards)
+    sizes = k_sizes(wildcards, chosen)
+    return (
+        f"from preset `{chosen['name']}` ({chosen['batch_size']} pairs x {chosen['n_samples']} vertices, "
+        f"K = {sizes['model']}), {training['seconds']:g} s per variant, {training['n_pairs']} test pairs"
+    )
+
+
 def _alternation(names):
     return "|".join(re.escape(n) for n in names) or "(?!x)x"
 
@@ -122,9 +134,13 @@ def optimisation_k(wildcards):
 
 
 def study_preset(wildcards):
-    """The preset study variants train with: `studies.preset`, else the dataset's own."""
-    name = config["studies"]["preset"]
-    return named_preset(config, name, "studies.preset") if name else preset(wildcards)
+    """The preset study variants train with: `studies.preset` (the training study:
+    `studies.training.preset`), else the dataset's own."""
+    if getattr(wildcards, "study", None) == "training":
+        name, key = config["studies"]["training"]["preset"], "studies.training.preset"
+    else:
+        name, key = config["studies"]["preset"], "studies.preset"
+    return named_preset(config, name, key) if name else preset(wildcards)
 
 
 def study_schedule(wildcards, with_k):
