@@ -187,8 +187,11 @@ def study_overrides(study, variant):
     if study == "k_sensitivity":
         return {"k_eig": int(variant.lstrip("k"))}
     if study == "training":
+        # the wall-clock budget ends every variant, not the preset's step count
         return dict(
-            config["studies"]["training"]["variants"][variant], max_seconds=config["studies"]["training"]["seconds"]
+            config["studies"]["training"]["variants"][variant],
+            max_seconds=config["studies"]["training"]["seconds"],
+            n_steps=10**7,
         )
     if study == "correlation":
         return {}
