@@ -1,4 +1,4 @@
-"""Time surfmnet.descriptors (vertex_normals, shot, hks, wks) on FAUST_r shapes.
+"""Time surfmnet.geometry.descriptors (vertex_normals, shot, hks, wks) on FAUST_r shapes.
 
 Example::
 
@@ -23,9 +23,9 @@ from scipy.spatial import cKDTree
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from surfmnet.descriptors import hks, shot, vertex_normals, wks  # noqa: E402
-from surfmnet.mesh import normalise, read_mesh_arrays  # noqa: E402
-from surfmnet.spectral import eigenbasis, laplacian  # noqa: E402
+from surfmnet.geometry.descriptors import hks, shot, vertex_normals, wks  # noqa: E402
+from surfmnet.geometry.mesh import normalise, read_mesh_arrays  # noqa: E402
+from surfmnet.geometry.spectral import eigenbasis, laplacian  # noqa: E402
 
 
 def best_time(fn, repeats: int) -> float:

@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from surfmnet.descriptors import hks, shot, vertex_normals, wks
-from surfmnet.geodesics import geodesic_distances
-from surfmnet.mesh import find_mesh_files, load_mesh, normalise
-from surfmnet.spectral import eigenbasis, laplacian
+from surfmnet.geometry.descriptors import hks, shot, vertex_normals, wks
+from surfmnet.geometry.geodesics import geodesic_distances
+from surfmnet.geometry.mesh import find_mesh_files, load_mesh, normalise
+from surfmnet.geometry.spectral import eigenbasis, laplacian
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -27,32 +27,32 @@ STEP = textwrap.dedent("""
     from surfmnet.cache import read_h5, write_h5
     t = time.perf_counter()
     if step == "prepare":
-        from surfmnet.mesh import load_mesh, normalise
-        from surfmnet.remesh import remesh
+        from surfmnet.geometry.mesh import load_mesh, normalise
+        from surfmnet.geometry.remesh import remesh
         m = load_mesh(sys.argv[4])
         v, f = remesh(m.verts, m.faces, n)
         v, _, _ = normalise(v, f)
         write_h5(f"{work}/mesh.h5", {"verts": v, "faces": f}, keep_float64=["verts"])
     elif step == "eigen":
-        from surfmnet.spectral import eigenbasis, laplacian
+        from surfmnet.geometry.spectral import eigenbasis, laplacian
         d, _ = read_h5(f"{work}/mesh.h5", expected_version=None)
         L, M = laplacian(d["verts"], d["faces"])
         evals, evecs = eigenbasis(L, M, 120)
         write_h5(f"{work}/spec.h5", {"mass": M, "evecs": evecs})
     elif step == "shot":
-        from surfmnet.descriptors import shot
+        from surfmnet.geometry.descriptors import shot
         d, _ = read_h5(f"{work}/mesh.h5", expected_version=None)
         desc = shot(d["verts"], d["faces"], radius=0.05)
         write_h5(f"{work}/shot.h5", {"shot": desc})
     elif step == "geodesics":
-        from surfmnet.geodesics import geodesic_distances
+        from surfmnet.geometry.geodesics import geodesic_distances
         d, _ = read_h5(f"{work}/mesh.h5", expected_version=None)
         write_h5(f"{work}/geod.h5", {"dist": geodesic_distances(d["verts"], d["faces"])})
     elif step == "evaluate":
         import torch
-        from surfmnet.evaluate import geodesic_error
-        from surfmnet.fmap import p2p_from_fmap
-        from surfmnet.model import project, solve_fmap
+        from surfmnet.evaluation.metrics import geodesic_error
+        from surfmnet.fmap.convert import p2p_from_fmap
+        from surfmnet.fmap.layer import project, solve_fmap
         s, _ = read_h5(f"{work}/spec.h5", expected_version=None)
         f, _ = read_h5(f"{work}/shot.h5", expected_version=None)
         t_ = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float64))[None]

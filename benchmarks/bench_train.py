@@ -17,8 +17,8 @@ from pathlib import Path
 import torch
 import yaml
 
-from surfmnet.model import SURFMNet
-from surfmnet.train import PRECISIONS, ShapeTensors, configs_from_workflow, sample_batch
+from surfmnet.methods.surfmnet import SURFMNet
+from surfmnet.methods.training import PRECISIONS, ShapeTensors, configs_from_workflow, sample_batch
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -1,6 +1,8 @@
-"""surfmnet: unsupervised deep functional maps for dense 3D shape correspondence.
+"""surfmnet: unsupervised deep functional maps for dense 3D shape correspondence (SURFMNet,
+Roufosse, Sharma, Ovsjanikov, ICCV 2019), layer by layer:
 
-Reference reproduction of SURFMNet (Roufosse, Sharma, Ovsjanikov, ICCV 2019).
+geometry/ -> cache -> fmap/ (layer, penalties, convert, refine) -> networks/ -> methods/
+(surfmnet, training, fmnet, fmap_basic) -> evaluation/ -> workflow/ (the Snakemake glue).
 """
 
 __version__ = "0.1.0"

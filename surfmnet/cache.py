@@ -1,24 +1,6 @@
 """HDF5 files: atomic writing, validated reading, and the per-shape cache format.
 
-A per-shape cache ``results/cache/<dataset>/<shape>.h5`` holds
-
-===========  ============  =====================================================
-dataset      shape/dtype   meaning
-===========  ============  =====================================================
-verts        (V, 3) f4     vertices, centred and scaled to unit area
-faces        (F, 3) i4     triangles
-mass         (V,) f4       lumped mass (vertex areas), sums to 1
-evals        (K,) f4       Laplace–Beltrami eigenvalues, ascending
-evecs        (V, K) f4     eigenfunctions, M-orthonormal
-shot         (V, 352) f4   SHOT descriptors, unit norm per vertex
-wks          (V, E) f4     wave kernel signature
-hks          (V, T) f4     heat kernel signature
-corres       (N,) i8       optional: 0-based vertex of each ground-truth point
-===========  ============  =====================================================
-
-and attributes ``format_version``, ``shape``, ``dataset``, ``source_file``,
-``source_sha256``, ``area`` (original area), ``scale`` (sqrt(area)), ``centre``,
-``params`` (JSON of every parameter that produced it).
+Details: ``docs/design/cache.md``.
 """
 
 from __future__ import annotations
@@ -33,7 +15,8 @@ from typing import Any
 import h5py
 import numpy as np
 
-from .errors import InputError
+from surfmnet.atomic import atomic_path
+from surfmnet.errors import InputError
 
 FORMAT_VERSION = 1
 CACHE_DATASETS = ("verts", "faces", "mass", "evals", "evecs", "shot", "wks", "hks")
@@ -64,22 +47,14 @@ def write_h5(path: str | os.PathLike, datasets: Mapping[str, np.ndarray], attrs:
     Floating arrays are stored as float32 unless named in ``keep_float64``.
     Non-scalar, non-string attributes are stored as JSON strings.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     keep = set(keep_float64)
-    try:
-        with h5py.File(tmp, "w") as fh:
-            for name, value in datasets.items():
-                fh.create_dataset(name, data=np.asarray(value) if name in keep else _as_stored(value))
-            for key, value in (attrs or {}).items():
-                if isinstance(value, (dict, list, tuple)):
-                    value = json.dumps(value, sort_keys=True)
-                fh.attrs[key] = value
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as fh:
+        for name, value in datasets.items():
+            fh.create_dataset(name, data=np.asarray(value) if name in keep else _as_stored(value))
+        for key, value in (attrs or {}).items():
+            if isinstance(value, (dict, list, tuple)):
+                value = json.dumps(value, sort_keys=True)
+            fh.attrs[key] = value
 
 
 def read_h5(path: str | os.PathLike, names: Iterable[str] | None = None,

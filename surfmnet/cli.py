@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from .errors import InputError
+from surfmnet.errors import InputError
 
 logger = logging.getLogger(__name__)
 
@@ -21,10 +21,11 @@ logger = logging.getLogger(__name__)
 def _match(args: argparse.Namespace) -> int:
     import torch
 
-    from .evaluate import TestShape, fmap_21_from_descriptors, learned_descriptors, write_map
-    from .fmap import icp_refine, p2p_from_fmap
-    from .pipeline import preprocess_in_memory
-    from .train import load_model, pick_device
+    from surfmnet.evaluation.evaluate import EvalShape, fmap_21_from_descriptors, learned_descriptors, write_map
+    from surfmnet.fmap.convert import p2p_from_fmap
+    from surfmnet.fmap.refine import icp_refine
+    from surfmnet.methods.training import load_model, pick_device
+    from surfmnet.workflow.stages import preprocess_in_memory
 
     device = pick_device(args.device)
     model, state = load_model(args.model, device=device)
@@ -43,7 +44,7 @@ def _match(args: argparse.Namespace) -> int:
         feats = data[descriptor].astype(np.float32)
         if feats.shape[1] != cfg.in_dim:
             raise InputError(args.model, f"model expects {descriptor} width {cfg.in_dim}, the mesh gives {feats.shape[1]}")
-        s = TestShape(str(path), data["evecs"], data["mass"], feats, None)
+        s = EvalShape(str(path), data["evecs"], data["mass"], feats, None)
         s.learned = learned_descriptors(model, feats, device)
         shapes.append(s)
     logger.info("preprocessed both shapes in %.2fs", time.perf_counter() - t0)

@@ -7,6 +7,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import deformed_sphere
+
+from surfmnet.workflow.stages import build_cache, compute_geodesics, compute_spectral, prepare_mesh
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("SURFMNET_SHARED_DATA", REPO.parent / "shared" / "data"))
@@ -53,3 +56,70 @@ def write_off(path: Path, verts: np.ndarray, faces: np.ndarray) -> Path:
         for f in faces:
             fh.write("3 " + " ".join(str(int(i)) for i in f) + "\n")
     return path
+
+
+# spectral fixtures: a deformed sphere and a permuted copy with known ground truth
+
+
+@pytest.fixture(scope="module")
+def perm_pair():
+    """Shape 1 and shape 2 = a vertex permutation of shape 1 with eigenvector sign flips.
+
+    Ground truth: p2p_21 = perm and C_12 = C_21 = diag(signs).
+    """
+    rng = np.random.default_rng(0)
+    v, f, evals, evecs, mass = deformed_sphere()
+    V, K = evecs.shape
+    perm = rng.permutation(V)
+    signs = rng.choice([-1.0, 1.0], size=K)
+    # smooth-ish and random descriptors: coordinates, products, plus noise channels
+    feats = np.concatenate([v, v**2, v[:, [0]] * v[:, [1]], rng.standard_normal((V, 41))], axis=1)  # (V, 48)
+    return dict(
+        evecs_1=evecs, mass_1=mass, evals_1=evals, feats_1=feats,
+        evecs_2=evecs[perm] * signs, mass_2=mass[perm], evals_2=evals.copy(), feats_2=feats[perm],
+        perm=perm, signs=signs,
+    )
+
+
+
+@pytest.fixture(scope="module")
+def pair():
+    """Shape 2 = vertex permutation of shape 1, eigenvectors with random sign flips.
+
+    Ground truth p2p_21 = perm, C_12 = diag(signs).
+    """
+    rng = np.random.default_rng(0)
+    v, _, evals, evecs, mass = deformed_sphere(k=40)
+    V, K = evecs.shape
+    perm = rng.permutation(V)
+    signs = rng.choice([-1.0, 1.0], size=K)
+    return dict(v=v, evals=evals, evecs_1=evecs, mass_1=mass, evecs_2=evecs[perm] * signs,
+                mass_2=mass[perm], perm=perm, signs=signs, rng=rng)
+
+
+# the synthetic training data shared by the training and CLI tests
+N_SHAPES, TEST = 6, ("shape_004", "shape_005")
+
+
+@pytest.fixture(scope="session")
+def dataset(tmp_path_factory):
+    """Caches for 6 synthetic shapes (~600 vertices) and geodesics for the 2 test shapes."""
+    from surfmnet.geometry.synthetic import make_shape, write_shape
+
+    root = tmp_path_factory.mktemp("synthetic")
+    caches, geodesics = {}, {}
+    for i in range(N_SHAPES):
+        name = f"shape_{i:03d}"
+        verts, faces, corres = make_shape(i, n_vertices=600, seed=0)
+        write_shape(root / "data", name, verts, faces, corres)
+        mesh_h5, spec_h5, cache_h5 = (root / f"{name}.{kind}.h5" for kind in ("mesh", "spectral", "cache"))
+        prepare_mesh(root / "data" / "off" / f"{name}.off", mesh_h5, dataset="synthetic", shape=name,
+                     ground_truth="vts", gt_path=root / "data" / "corres" / f"{name}.vts")
+        compute_spectral(mesh_h5, spec_h5, k=40)
+        build_cache(mesh_h5, spec_h5, cache_h5, shot_radius=0.15)  # ~600 vertices per unit area
+        caches[name] = cache_h5
+        if name in TEST:
+            geodesics[name] = root / f"{name}.geod.h5"
+            compute_geodesics(mesh_h5, geodesics[name])
+    return root, caches, geodesics
+

@@ -1,4 +1,4 @@
-"""Tests for surfmnet.descriptors: vertex normals, SHOT (vs a loop reference and PCL), HKS, WKS."""
+"""Tests for surfmnet.geometry.descriptors: vertex normals, SHOT (vs a loop reference and PCL), HKS, WKS."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import scipy.sparse.linalg as sla
 import trimesh
 from conftest import grid_rectangle
 
-from surfmnet import descriptors as D
+from surfmnet.geometry import descriptors as D
 
 PCL_TOOL = Path(__file__).resolve().parents[1] / "benchmarks" / "bin" / "shot_pcl"
 

@@ -1,5 +1,5 @@
-"""Untrusted input: a fuzz-style sweep of malformed meshes and .vts files through the loaders
-(each gets a clear InputError, none crashes or hangs), name constraints and safe checkpoints."""
+"""Untrusted input: a fuzz-style sweep of malformed meshes and .vts files through the loaders (each gets
+a clear InputError, none crashes or hangs), safe checkpoints and configs."""
 
 from __future__ import annotations
 
@@ -14,9 +14,8 @@ import pytest
 import trimesh
 from conftest import write_off
 
-from surfmnet.datasets import resolve_dataset
-
 REPO = Path(__file__).resolve().parents[1]
+
 
 
 def _malformed_files(folder: Path) -> list[Path]:
@@ -54,12 +53,14 @@ def _malformed_files(folder: Path) -> list[Path]:
     return files
 
 
+
+
 def test_fuzzed_meshes_get_clear_errors_without_crash_or_hang(tmp_path):
     files = _malformed_files(tmp_path)
     script = textwrap.dedent(f"""
         import json, sys
         from surfmnet.errors import InputError
-        from surfmnet.mesh import load_mesh
+        from surfmnet.geometry.mesh import load_mesh
         out = {{}}
         for path in {json.dumps([str(p) for p in files])}:
             try:
@@ -80,7 +81,7 @@ def test_fuzzed_meshes_get_clear_errors_without_crash_or_hang(tmp_path):
 
 def test_fuzzed_vts_files(tmp_path):
     from surfmnet.errors import InputError
-    from surfmnet.mesh import read_vts
+    from surfmnet.geometry.mesh import read_vts
 
     rng = np.random.default_rng(1)
     cases = {
@@ -103,27 +104,13 @@ def test_fuzzed_vts_files(tmp_path):
         read_vts(tmp_path / "short.vts", n_verts=100, n_points=3)
 
 
-@pytest.mark.parametrize("name", ["../etc", "a/b", ".hidden", "mesh", "cache", "x y", ""])
-def test_dataset_names_cannot_traverse_paths_or_collide(tmp_path, name):
-    with pytest.raises(ValueError, match="invalid dataset name"):
-        resolve_dataset(name, None, tmp_path)
-
-
-def test_shape_names_are_constrained(tmp_path):
-    (tmp_path / "d" / "off").mkdir(parents=True)
-    s = trimesh.creation.icosphere(1)
-    write_off(tmp_path / "d" / "off" / "bad name.off", s.vertices, s.faces)
-    with pytest.raises(ValueError, match="shape names"):
-        resolve_dataset("d", None, tmp_path)
-
-
 def test_checkpoints_are_loaded_without_executing_code(tmp_path):
     import pickle
 
     import torch
 
     from surfmnet.errors import InputError
-    from surfmnet.train import load_checkpoint
+    from surfmnet.methods.training import load_checkpoint
 
     marker = tmp_path / "pwned"
 
@@ -142,3 +129,4 @@ def test_configs_are_parsed_not_executed(tmp_path):
 
     with pytest.raises(yaml.constructor.ConstructorError):
         yaml.safe_load("x: !!python/object/apply:os.system ['true']")
+

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from surfmnet.geodesics import geodesic_distances
+from surfmnet.geometry.geodesics import geodesic_distances
 
 
 @pytest.mark.parametrize("method,tol", [("heat", 0.02), ("fmm", 0.02)])

@@ -1,4 +1,4 @@
-"""Tests for surfmnet.remesh: independent remeshing and ground-truth transfer."""
+"""Tests for surfmnet.geometry.remesh: independent remeshing and ground-truth transfer."""
 
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from surfmnet.remesh import (
+from surfmnet.geometry.mesh import surface_area
+from surfmnet.geometry.remesh import (
     carry_correspondence,
     closest_surface_points,
     is_closed_manifold,
-    mesh_area,
     remesh,
     target_edge_length,
     transfer_vertex_values,
@@ -56,7 +56,7 @@ def _check_remesh_output(v0, f0, v, f, target):
     assert m.body_count == 1
     assert is_closed_manifold(v, f)
     assert np.array_equal(np.unique(f), np.arange(len(v)))  # no unreferenced vertices
-    assert abs(mesh_area(v, f) / mesh_area(v0, f0) - 1.0) < 0.02
+    assert abs(surface_area(v, f) / surface_area(v0, f0) - 1.0) < 0.02
 
 
 def test_target_edge_length_equilateral():

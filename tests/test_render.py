@@ -1,4 +1,4 @@
-"""Tests of surfmnet.render: textures, colour transfer and headless transfer figures."""
+"""Tests of surfmnet.evaluation.render: textures, colour transfer and headless transfer figures."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from surfmnet import render
-from surfmnet.render import PANEL_SIZE, TITLE_FRACTION, render_transfer_figure, texture_colors, transfer_colors
+from surfmnet.evaluation import render
+from surfmnet.evaluation.render import PANEL_SIZE, TITLE_FRACTION, render_transfer_figure, texture_colors, transfer_colors
 
 DPI = 40                      # panels of exactly 100 x 140 pixels
 PANEL_PX = int(round(PANEL_SIZE[0] * DPI))

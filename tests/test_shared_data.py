@@ -8,9 +8,9 @@ from conftest import shared_path
 @pytest.mark.shared
 def test_faust_r_pair_end_to_end(tmp_path):
     from surfmnet.cache import read_h5
-    from surfmnet.fmap import fmap_from_p2p, p2p_from_fmap
-    from surfmnet.metrics import geodesic_error
-    from surfmnet.pipeline import build_cache, compute_geodesics, compute_spectral, prepare_mesh
+    from surfmnet.evaluation.metrics import geodesic_error
+    from surfmnet.fmap.convert import fmap_from_p2p, p2p_from_fmap
+    from surfmnet.workflow.stages import build_cache, compute_geodesics, compute_spectral, prepare_mesh
 
     root = shared_path("FAUST_r")
     shapes = {}

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from conftest import grid_rectangle
 
-from surfmnet.spectral import eigenbasis, laplacian
+from surfmnet.geometry.spectral import eigenbasis, laplacian
 
 
 def test_sphere_eigenvalues_and_multiplicities(sphere):
@@ -52,7 +52,7 @@ def test_cotan_and_robust_agree_on_a_good_mesh(sphere):
 
 
 def test_laplacian_rows_sum_to_zero_and_mass_is_area(sphere):
-    from surfmnet.mesh import surface_area
+    from surfmnet.geometry.mesh import surface_area
 
     verts, faces = sphere
     L, mass = laplacian(verts, faces)

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from surfmnet.studies import (
+from surfmnet.evaluation.studies import (
     ABLATION_VARIANTS,
     ablation_report,
     correlation_report,

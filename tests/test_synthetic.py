@@ -1,4 +1,4 @@
-"""Tests for surfmnet.synthetic: the self-contained dataset with exact ground truth."""
+"""Tests for surfmnet.geometry.synthetic: the self-contained dataset with exact ground truth."""
 
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ import scipy.sparse.linalg as sla
 import trimesh
 from scipy.spatial import cKDTree
 
-from surfmnet import synthetic as syn
-from surfmnet.remesh import is_closed_manifold, mesh_area
+from surfmnet.geometry import synthetic as syn
+from surfmnet.geometry.mesh import surface_area
+from surfmnet.geometry.remesh import is_closed_manifold
 
 N_VERTS = 1000
 
@@ -107,7 +108,7 @@ def test_template_has_no_mirror_symmetry(template):
     phi, th = np.arccos(1 - 2 * i / n), np.pi * (1 + 5**0.5) * i
     dirs = np.stack([np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)], axis=1)
     scores = [np.quantile(tree.query(x - 2 * (x @ d)[:, None] * d + c)[0], 0.9) for d in dirs]
-    assert min(scores) / np.sqrt(mesh_area(v, f)) > 0.04
+    assert min(scores) / np.sqrt(surface_area(v, f)) > 0.04
 
 
 def test_template_samples(template, samples):
@@ -155,7 +156,7 @@ def test_pose_is_near_isometric(template, samples, weights):
         ang = syn.sample_angles(index)
         pv = syn.pose(v, ang, weights=weights)
         assert not np.allclose(pv, v)
-        assert abs(mesh_area(pv, f) / mesh_area(v, f) - 1) < 0.01
+        assert abs(surface_area(pv, f) / surface_area(v, f) - 1) < 0.01
         l1 = np.linalg.norm(pv[e[:, 0]] - pv[e[:, 1]], axis=1)
         assert np.mean(np.abs(l1 - l0) / l0) < 0.03
         solver = pp3d.MeshHeatMethodDistanceSolver(pv, f)
@@ -240,7 +241,7 @@ def test_ground_truth_consistent_across_shapes(shape0):
     d0 = np.stack([g0.compute_distance(c0[i])[c0] for i in src])
     d1 = np.stack([g1.compute_distance(c1[i])[c1] for i in src])
     shuffled = np.stack([g1.compute_distance(c1[i])[np.roll(c1, 37)] for i in src])
-    scale = np.sqrt(mesh_area(v0, f0))
+    scale = np.sqrt(surface_area(v0, f0))
     err = np.mean(np.abs(d0 - d1)) / scale
     assert err < 0.03  # measured 0.014
     assert np.mean(np.abs(d0 - shuffled)) / scale > 5 * err  # measured 0.22

@@ -133,13 +133,13 @@ def test_preprocessing_then_full_run_on_synthetic_data(tmp_path):
     assert planned_jobs(project, "results/cache/synthetic.done") == {"spectral": 5, "cache": 5, "dataset_cache": 1}
     (project / "config" / "config.yaml").write_text(yaml.safe_dump(small_config()))
     # editing a descriptor function re-runs exactly the cache rule; editing the eigen-solver, spectral too
-    descriptors = project / "surfmnet" / "descriptors.py"
+    descriptors = project / "surfmnet" / "geometry" / "descriptors.py"
     original = descriptors.read_text()
     assert "def shot(" in original
     descriptors.write_text(original.replace("def shot(", "def shot(  # edited\n", 1))
     assert planned_jobs(project, "results/cache/synthetic.done") == {"cache": 5, "dataset_cache": 1}
     descriptors.write_text(original)
-    spectral = project / "surfmnet" / "spectral.py"
+    spectral = project / "surfmnet" / "geometry" / "spectral.py"
     original = spectral.read_text()
     spectral.write_text(original.replace("def eigenbasis(", "def eigenbasis(  # edited\n", 1))
     assert planned_jobs(project, "results/cache/synthetic.done") == {"spectral": 5, "cache": 5, "dataset_cache": 1}

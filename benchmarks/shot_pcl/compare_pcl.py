@@ -1,4 +1,4 @@
-"""Compare :func:`surfmnet.descriptors.shot` with PCL's ``SHOTEstimation`` on FAUST_r shapes.
+"""Compare :func:`surfmnet.geometry.descriptors.shot` with PCL's ``SHOTEstimation`` on FAUST_r shapes.
 
 Build the PCL tool first (needs ``apt-get install -y libpcl-dev``)::
 
@@ -27,8 +27,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
-from surfmnet.descriptors import shot, shot_local_reference_frames, vertex_normals  # noqa: E402
-from surfmnet.mesh import normalise, read_mesh_arrays  # noqa: E402
+from surfmnet.geometry.descriptors import shot, shot_local_reference_frames, vertex_normals  # noqa: E402
+from surfmnet.geometry.mesh import normalise, read_mesh_arrays  # noqa: E402
 
 DEFAULT_TOOL = REPO / "benchmarks" / "bin" / "shot_pcl"
 DESC_LEN = 352

@@ -11,11 +11,11 @@ validate(config, "../schemas/config.schema.yaml")  # the schema fills in every d
 # the package lives next to workflow/; an editable install makes this a no-op. Only torch-free
 # modules are imported here: every Snakemake invocation (and every cluster job) parses this file.
 sys.path.insert(0, str(Path(workflow.basedir).parent))
-from surfmnet.codeversion import code_version  # noqa: E402
-from surfmnet.datasets import NAME_PATTERN, resolve_datasets  # noqa: E402
-from surfmnet.methods import METHOD_PATTERN, parse_method  # noqa: E402
-from surfmnet.settings import basis_sizes, check_config, named_preset  # noqa: E402
-from surfmnet.studies import ABLATION_VARIANTS, describe_schedule, variant_slug  # noqa: E402
+from surfmnet.workflow.codeversion import code_version  # noqa: E402
+from surfmnet.workflow.datasets import NAME_PATTERN, resolve_datasets  # noqa: E402
+from surfmnet.methods.names import METHOD_PATTERN, parse_method  # noqa: E402
+from surfmnet.workflow.settings import basis_sizes, check_config, named_preset  # noqa: E402
+from surfmnet.evaluation.studies import ABLATION_VARIANTS, describe_schedule, variant_slug  # noqa: E402
 
 check_config(config)
 
@@ -123,7 +123,7 @@ def preset(wildcards):
 
 
 def k_sizes(wildcards, chosen=None, studies=False):
-    """Every basis size of the wildcards' dataset (surfmnet.settings.basis_sizes)."""
+    """Every basis size of the wildcards' dataset (surfmnet.workflow.settings.basis_sizes)."""
     ds = dataset_of(wildcards)
     return basis_sizes(config, chosen or preset(wildcards), ds.preprocess["k_eig"], ds.name, studies=studies)
 

@@ -3,7 +3,7 @@ description: >
   surfmnet workflow configuration (config/config.yaml). This schema owns every key: its type,
   its default (filled in by `validate`) and what it means. Checks that refer to other keys
   (preset names, method names, basis sizes against the stored eigenpairs) are in
-  surfmnet/settings.py and name the key they reject.
+  surfmnet/workflow/settings.py and name the key they reject.
 type: object
 additionalProperties: false
 $defs:
@@ -16,11 +16,11 @@ $defs:
     minItems: 2
     maxItems: 2
   methods:
-    description: method names <base>[_icp|_zo] (grammar in surfmnet/methods.py, checked by surfmnet/settings.py)
+    description: method names <base>[_icp|_zo] (grammar in surfmnet/methods/names.py, checked by surfmnet/workflow/settings.py)
     type: array
     items: {type: string}
   model_fields:
-    # fields of the SURFMNet network and loss (surfmnet.model.SurfmnetConfig); `model` sets them,
+    # fields of the SURFMNet network and loss (surfmnet.methods.surfmnet.SurfmnetConfig); `model` sets them,
     # a preset may override any of them
     n_blocks: {type: integer, minimum: 0, description: residual blocks of the descriptor network}
     activation:

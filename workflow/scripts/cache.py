@@ -3,8 +3,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(snakemake.scriptdir).resolve().parents[1]))  # the checkout's surfmnet package
 
-from surfmnet.pipeline import build_cache
-from surfmnet.runner import run_rule
+from surfmnet.workflow.stages import build_cache
+from surfmnet.workflow.glue import run_rule
 
 p = snakemake.params
 run_rule(snakemake, build_cache, snakemake.input.mesh, snakemake.input.spectral, snakemake.output[0],

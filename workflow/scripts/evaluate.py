@@ -5,8 +5,8 @@ sys.path.insert(0, str(Path(snakemake.scriptdir).resolve().parents[1]))  # the c
 
 import torch
 
-from surfmnet.evaluate import evaluate_method
-from surfmnet.runner import run_rule
+from surfmnet.evaluation.evaluate import evaluate_method
+from surfmnet.workflow.glue import run_rule
 
 torch.set_num_threads(snakemake.threads)
 p = snakemake.params

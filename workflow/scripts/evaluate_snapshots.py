@@ -5,8 +5,8 @@ sys.path.insert(0, str(Path(snakemake.scriptdir).resolve().parents[1]))  # the c
 
 import torch
 
-from surfmnet.runner import run_rule
-from surfmnet.studies import evaluate_snapshots
+from surfmnet.workflow.glue import run_rule
+from surfmnet.evaluation.studies import evaluate_snapshots
 
 torch.set_num_threads(snakemake.threads)
 p = snakemake.params

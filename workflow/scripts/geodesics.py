@@ -3,7 +3,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(snakemake.scriptdir).resolve().parents[1]))  # the checkout's surfmnet package
 
-from surfmnet.pipeline import compute_geodesics
-from surfmnet.runner import run_rule
+from surfmnet.workflow.stages import compute_geodesics
+from surfmnet.workflow.glue import run_rule
 
 run_rule(snakemake, compute_geodesics, snakemake.input[0], snakemake.output[0], method=snakemake.params.method)

@@ -3,8 +3,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(snakemake.scriptdir).resolve().parents[1]))  # the checkout's surfmnet package
 
-from surfmnet.pipeline import prepare_mesh
-from surfmnet.runner import run_rule
+from surfmnet.workflow.stages import prepare_mesh
+from surfmnet.workflow.glue import run_rule
 
 p = snakemake.params
 run_rule(snakemake, prepare_mesh, snakemake.input.mesh, snakemake.output[0], dataset=snakemake.wildcards.dataset,

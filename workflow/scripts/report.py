@@ -3,8 +3,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(snakemake.scriptdir).resolve().parents[1]))  # the checkout's surfmnet package
 
-from surfmnet.report import build_report
-from surfmnet.runner import run_rule
+from surfmnet.evaluation.report import build_report
+from surfmnet.workflow.glue import run_rule
 
 p = snakemake.params
 run_rule(snakemake, build_report, snakemake.wildcards.dataset, snakemake.output[0],

@@ -3,8 +3,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(snakemake.scriptdir).resolve().parents[1]))  # the checkout's surfmnet package
 
-from surfmnet.pipeline import compute_spectral
-from surfmnet.runner import run_rule
+from surfmnet.workflow.stages import compute_spectral
+from surfmnet.workflow.glue import run_rule
 
 run_rule(snakemake, compute_spectral, snakemake.input[0], snakemake.output[0], k=int(snakemake.params.k),
          laplacian=snakemake.params.laplacian)

@@ -3,9 +3,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(snakemake.scriptdir).resolve().parents[1]))  # the checkout's surfmnet package
 
-from surfmnet.report import paper_results
-from surfmnet.runner import run_rule
-from surfmnet.studies import ablation_report, correlation_study, k_sensitivity_report, training_report
+from surfmnet.evaluation.report import paper_results
+from surfmnet.workflow.glue import run_rule
+from surfmnet.evaluation.studies import ablation_report, correlation_study, k_sensitivity_report, training_report
 
 p, out, dataset = snakemake.params, snakemake.output, snakemake.wildcards.dataset
 if snakemake.rule == "ablation_study":

@@ -3,8 +3,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(snakemake.scriptdir).resolve().parents[1]))  # the checkout's surfmnet package
 
-from surfmnet.runner import run_rule
-from surfmnet.studies import texture_pictures
+from surfmnet.workflow.glue import run_rule
+from surfmnet.evaluation.studies import texture_pictures
 
 p = snakemake.params
 maps = {m: str(Path(d) / "maps") for m, d in zip(p.methods, snakemake.input.evals)}

@@ -5,8 +5,8 @@ sys.path.insert(0, str(Path(snakemake.scriptdir).resolve().parents[1]))  # the c
 
 import torch
 
-from surfmnet.runner import run_rule
-from surfmnet.train import configs_from_workflow, train
+from surfmnet.workflow.glue import run_rule
+from surfmnet.methods.training import configs_from_workflow, train
 
 torch.set_num_threads(snakemake.threads)
 p = snakemake.params

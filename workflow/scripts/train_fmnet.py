@@ -5,9 +5,9 @@ sys.path.insert(0, str(Path(snakemake.scriptdir).resolve().parents[1]))  # the c
 
 import torch
 
-from surfmnet.runner import run_rule
-from surfmnet.supervised import train_fmnet
-from surfmnet.train import configs_from_workflow
+from surfmnet.workflow.glue import run_rule
+from surfmnet.methods.fmnet import train_fmnet
+from surfmnet.methods.training import configs_from_workflow
 
 torch.set_num_threads(snakemake.threads)
 p = snakemake.params

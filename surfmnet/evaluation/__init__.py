@@ -1,0 +1,3 @@
+"""Evaluation and reporting: geodesic errors, maps per method, tables beside the paper, studies,
+pictures.
+"""

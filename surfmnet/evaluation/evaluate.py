@@ -1,0 +1,230 @@
+"""Point-to-point maps for test pairs and their geodesic errors.
+
+Details: ``docs/design/evaluation_evaluate.md``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import os
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from surfmnet.atomic import atomic_path
+from surfmnet.cache import read_cache, read_h5
+from surfmnet.errors import InputError
+from surfmnet.evaluation.metrics import geodesic_error, summarise_errors
+from surfmnet.fmap.convert import p2p_from_fmap
+from surfmnet.fmap.layer import project, solve_fmap
+from surfmnet.fmap.refine import icp_refine, zoomout
+from surfmnet.methods.fmap_basic import fmap_basic
+from surfmnet.methods.names import parse_method
+from surfmnet.methods.training import describe_device, load_model, pick_device
+
+logger = logging.getLogger(__name__)
+
+@dataclass
+class EvalShape:
+    """Evaluation inputs of one shape (numpy, float64 where used in linear algebra)."""
+
+    name: str
+    evecs: np.ndarray        # (V, K)
+    mass: np.ndarray         # (V,)
+    feats: np.ndarray        # (V, D) input descriptors
+    corres: np.ndarray | None  # (N,) ground-truth vertex of each template point
+    learned: np.ndarray | None = None  # (V, D) network output
+    evals: np.ndarray | None = None    # (K,)
+
+
+def load_test_shapes(cache_paths: dict[str, str | os.PathLike], k: int, descriptor: str, in_dim: int) -> dict[str, EvalShape]:
+    shapes, sources = {}, {}
+    for name, path in cache_paths.items():
+        # all stored eigenfunctions are kept: ZoomOut grows the basis beyond the model's k
+        data, _ = read_cache(path, names=["mass", "evals", "evecs", descriptor], descriptor=descriptor,
+                             descriptor_dim=in_dim)
+        if data["evecs"].shape[1] < k:
+            raise InputError(path, f"cache holds {data['evecs'].shape[1]} eigenfunctions but {k} are needed; "
+                             "raise `preprocess.k_eig` and re-run preprocessing")
+        corres = None
+        try:
+            corres = read_h5(path, ["corres"])[0]["corres"].astype(np.int64)
+        except InputError:
+            pass
+        shapes[name] = EvalShape(name, data["evecs"].astype(np.float64), data["mass"].astype(np.float64),
+                                 data[descriptor].astype(np.float32), corres, evals=data["evals"].astype(np.float64))
+        sources[name] = path
+    lengths = {name: len(s.corres) for name, s in shapes.items() if s.corres is not None}
+    if len(set(lengths.values())) > 1:
+        longest = max(lengths.values())
+        for name, n in lengths.items():
+            if n < longest:
+                logger.warning("%s: ground truth has %d points, other shapes have %d; taking it as truncated, "
+                               "pairs with this shape are evaluated on its first %d points", sources[name], n,
+                               longest, n)
+    return shapes
+
+
+@torch.no_grad()
+def learned_descriptors(model: torch.nn.Module, feats: np.ndarray, device: torch.device) -> np.ndarray:
+    """Apply the descriptor network to every vertex of a shape. (V, D) -> (V, D) float64."""
+    out = model.net(torch.as_tensor(feats, dtype=torch.float32, device=device)[None])
+    return out[0].double().cpu().numpy()
+
+
+@torch.no_grad()
+def fmap_21_from_descriptors(s1: EvalShape, s2: EvalShape, eps: float, k: int | None = None) -> np.ndarray:
+    """Closed-form C_21 (K, K), which maps functions on shape 2 to shape 1, from the learned
+    descriptors on all vertices, float64. It is the map p2p_12 is read from.
+
+    ``k`` : basis size (default: every stored eigenfunction)."""
+    t = lambda a: torch.as_tensor(a, dtype=torch.float64)[None]  # noqa: E731
+    A_1 = project(t(s1.evecs[:, :k]), t(s1.mass), t(s1.learned))
+    A_2 = project(t(s2.evecs[:, :k]), t(s2.mass), t(s2.learned))
+    return solve_fmap(A_2, A_1, eps)[0].numpy()
+
+
+def write_map(path: str | os.PathLike, p2p_12: np.ndarray) -> None:
+    """One line per source vertex: 0-based target vertex; written atomically."""
+    with atomic_path(path) as tmp:
+        np.savetxt(tmp, np.asarray(p2p_12, dtype=np.int64), fmt="%d")
+
+
+def _pairs_by_target(pairs: Iterable[tuple[str, str]]) -> list[tuple[str, str]]:
+    return sorted(pairs, key=lambda p: (p[1], p[0]))
+
+
+def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_paths: dict[str, str | os.PathLike],
+                    geodesic_paths: dict[str, str | os.PathLike], pairs: Sequence[tuple[str, str]],
+                    out_dir: str | os.PathLike, icp_iters: int = 10, device: str = "auto",
+                    descriptor: str = "shot", progress: bool = True, k_eig: int = 120,
+                    zoomout_k: int | None = None, zoomout_step: int = 5, fmap_basic_iters: int = 50,
+                    seed: int = 0) -> dict[str, Any]:
+    """Maps (and errors where ground truth exists) of one method on the test pairs.
+
+    Parameters
+    ----------
+    method : see :func:`parse_method`
+    model_path : checkpoint of the method's network (None for ``fmap_basic``)
+    k_eig : basis size of ``fmap_basic`` and of the ``fmap_ours_opt_*`` optimisation (the
+        methods that solve for the map; the network's own maps use the checkpoint's K)
+    zoomout_k, zoomout_step : final basis size (default: all stored) and step of ZoomOut (``_zo``)
+    fmap_basic_iters : L-BFGS iterations of the Fmap Basic optimisation (``fmap_*``)
+
+    Writes into ``out_dir``: ``maps/<src>__<tgt>.txt``, ``pairs.csv`` (per pair:
+    mean/p95/max error and seconds), ``errors.npz`` (all per-point errors, per pair
+    offsets) and ``timing.json``. Geodesic matrices are streamed: one target at a time.
+    """
+    spec = parse_method(method)
+    out_dir = Path(out_dir)
+    (out_dir / "maps").mkdir(parents=True, exist_ok=True)
+    dev = pick_device(device)
+    state: dict[str, Any] = {}
+    model = None
+    if spec["model"] is not None:
+        if model_path is None:
+            raise ValueError(f"method {method!r} needs a trained model")
+        model, state = load_model(model_path, device=dev)
+        k, eps, in_dim = model.config.k_eig, model.config.fmap_eps, model.config.in_dim
+    else:
+        k, eps, in_dim = k_eig, 1e-6, None
+    if spec["optimise"]:
+        k = k_eig  # the optimisation needs no trained basis size: any K works on per-vertex descriptors
+    shapes = load_test_shapes(cache_paths, k, descriptor, in_dim)
+
+    t0 = time.perf_counter()
+    for s in shapes.values():
+        s.learned = learned_descriptors(model, s.feats, dev) if model is not None else s.feats.astype(np.float64)
+    descriptor_seconds = (time.perf_counter() - t0) / max(len(shapes), 1)
+    rng = np.random.default_rng(seed)
+
+    def functional_maps(s1: EvalShape, s2: EvalShape) -> np.ndarray:
+        """C_21 (maps functions on the target to the source), used for p2p_12."""
+        if not spec["optimise"]:
+            return fmap_21_from_descriptors(s1, s2, eps, k)
+        n_desc = s1.learned.shape[1]
+        channels = np.sort(rng.choice(n_desc, size=max(1, n_desc // 5), replace=False))
+        _, C_21 = fmap_basic(s1.learned, s2.learned, s1.evecs[:, :k], s1.mass, s1.evals[:k], s2.evecs[:, :k],
+                             s2.mass, s2.evals[:k], n_iters=fmap_basic_iters, e4_channels=channels, eps=eps)
+        return C_21
+
+    rows, all_errors, offsets = [], [], [0]
+    evaluated_pairs: list[tuple[str, str]] = []
+    current_target, dist = None, None
+    iterator = _pairs_by_target(pairs)
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, desc=method, unit="pair", mininterval=2.0)
+    for src, tgt in iterator:
+        s1, s2 = shapes[src], shapes[tgt]
+        t = time.perf_counter()
+        C_21 = functional_maps(s1, s2)
+        p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs)
+        test_seconds = time.perf_counter() - t + 2 * descriptor_seconds
+        post_seconds = 0.0
+        if spec["refine"] == "icp":
+            t = time.perf_counter()
+            C_21 = icp_refine(C_21, s2.evecs, s1.evecs, n_iters=icp_iters)
+            p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs)
+            post_seconds = time.perf_counter() - t
+        elif spec["refine"] == "zo":
+            t = time.perf_counter()
+            k_final = min(zoomout_k or s1.evecs.shape[1], s1.evecs.shape[1], s2.evecs.shape[1])
+            C_21 = zoomout(C_21, s2.evecs, s1.evecs, mass_2=s1.mass, k_final=max(k_final, C_21.shape[0]),
+                           step=zoomout_step)
+            p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs)
+            post_seconds = time.perf_counter() - t
+        write_map(out_dir / "maps" / f"{src}__{tgt}.txt", p2p_12)
+        row: dict[str, Any] = {"source": src, "target": tgt, "seconds_test": test_seconds, "seconds_post": post_seconds}
+        if s1.corres is not None and s2.corres is not None and tgt in geodesic_paths:
+            if current_target != tgt:
+                dist = read_h5(geodesic_paths[tgt], ["dist"])[0]["dist"]
+                current_target = tgt
+            n_common = min(len(s1.corres), len(s2.corres))  # a truncated .vts: its lines are a prefix
+            errors = geodesic_error(dist, p2p_12, s1.corres[:n_common], s2.corres[:n_common],
+                                    area_2=float(s2.mass.sum()))
+            row.update(summarise_errors(errors))
+            all_errors.append(errors.astype(np.float32))
+            offsets.append(offsets[-1] + len(errors))
+            evaluated_pairs.append((src, tgt))
+        rows.append(row)
+
+    short = {n: len(s.corres) for n, s in shapes.items() if s.corres is not None}
+    notes = [f"{n}: ground truth truncated to {k} of {max(short.values())} points; its pairs use those points"
+             for n, k in short.items() if k < max(short.values())]
+    fields = ["source", "target", "mean", "p95", "max", "seconds_test", "seconds_post"]
+    with open(out_dir / "pairs.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=fields)
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: row.get(k, "") for k in fields})
+    np.savez(out_dir / "errors.npz", errors=np.concatenate(all_errors) if all_errors else np.zeros(0, np.float32),
+             offsets=np.asarray(offsets, dtype=np.int64),
+             pairs=np.asarray([f"{a}__{b}" for a, b in evaluated_pairs], dtype=str))
+    timing = {
+        "method": method, "device": str(dev), "device_name": describe_device(dev), "n_pairs": len(rows),
+        "n_evaluated": len(evaluated_pairs),
+        "k_eig": int(k),
+        "descriptor_seconds_per_shape": descriptor_seconds,
+        "test_seconds_per_pair": float(np.mean([r["seconds_test"] for r in rows])) if rows else 0.0,
+        "post_seconds_per_pair": float(np.mean([r["seconds_post"] for r in rows])) if rows else 0.0,
+        "train_info": state.get("extra", {}),
+        "warnings": notes,
+    }
+    with open(out_dir / "timing.json", "w") as fh:
+        json.dump(timing, fh, indent=2)
+    if all_errors:
+        overall = summarise_errors(np.concatenate(all_errors))
+        logger.info("%s: %d pairs, mean %.4f, p95 %.4f, max %.4f", method, len(evaluated_pairs), overall["mean"],
+                    overall["p95"], overall["max"])
+    else:
+        logger.warning("%s: no ground truth for the test pairs; maps written, evaluation skipped", method)
+    return timing

@@ -1,0 +1,291 @@
+"""The result folder ``results/<dataset>/``: summary, tables, curves, runtime, maps.
+
+Details: ``docs/design/evaluation_report.md``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import os
+from collections.abc import Mapping, Sequence
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from surfmnet.atomic import atomic_path
+from surfmnet.evaluation.metrics import summarise_errors
+from surfmnet.methods.names import is_method, paper_key, parse_method
+
+logger = logging.getLogger(__name__)
+
+
+def paper_results() -> dict[str, Any]:
+    """Published numbers (one cited data file, surfmnet/data/paper_results.json)."""
+    return json.loads(resources.files("surfmnet").joinpath("data/paper_results.json").read_text())
+
+
+def read_benchmark_seconds(paths: Sequence[str | os.PathLike]) -> list[float]:
+    """Wall-clock seconds (column ``s``) from Snakemake ``benchmark:`` files."""
+    seconds = []
+    for path in paths:
+        with open(path) as fh:
+            rows = list(csv.DictReader(fh, delimiter="\t"))
+        if rows:
+            seconds.append(float(rows[-1]["s"]))
+    return seconds
+
+
+def preprocess_seconds_per_shape(paths: Sequence[str | os.PathLike]) -> float | None:
+    """Mean over shapes of the summed seconds of each shape's preprocessing rules.
+
+    ``paths`` are benchmark files ``.../<rule>/<shape>.tsv``; the shape is the file's stem.
+    """
+    per_shape: dict[str, float] = {}
+    for path in paths:
+        seconds = read_benchmark_seconds([path])
+        per_shape[Path(path).stem] = per_shape.get(Path(path).stem, 0.0) + (seconds[0] if seconds else 0.0)
+    return sum(per_shape.values()) / len(per_shape) if per_shape else None
+
+
+def error_curve(errors: np.ndarray, thresholds: np.ndarray) -> np.ndarray:
+    """Fraction of errors <= each threshold."""
+    errors = np.sort(np.asarray(errors, dtype=np.float64))
+    return np.searchsorted(errors, thresholds, side="right") / max(len(errors), 1)
+
+
+def _fmt(x: float | None, scale: float = 1e3) -> str:
+    return "–" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{x * scale:.2f}"
+
+
+def build_table(dataset: str, summary: Mapping[str, Mapping[str, float]], paper: Mapping[str, Any]) -> str:
+    """Markdown table, x 1e-3, ours beside the paper's row for the same method and dataset."""
+    column = paper["datasets"].get(dataset)
+    lines = [f"# Geodesic error on `{dataset}` (x 10^-3, units of sqrt(area))", ""]
+    if column:
+        lines.append(f"Published numbers: {column} column of the paper's supplementary table.")
+    else:
+        lines.append("The paper has no published numbers for this dataset.")
+    lines += ["", "| Method | Mean | 95th pct | Max | Paper mean | Paper 95th | Paper max | Ours vs paper (mean) |",
+              "|---|---:|---:|---:|---:|---:|---:|---|"]
+    for method, stats in summary.items():
+        pub = paper["methods"].get(paper_key(method), {}).get(column) if column else None
+        if pub:
+            ratio = stats["mean"] * 1e3 / pub[0]
+            verdict = "matches or beats" if ratio <= 1.0 else f"{ratio:.1f}x the paper's error"
+            pub_cells = [f"{v:.2f}" for v in pub]
+        else:
+            verdict, pub_cells = "no published row", ["–"] * 3
+        lines.append(f"| {method} | {_fmt(stats['mean'])} | {_fmt(stats['p95'])} | {_fmt(stats['max'])} | "
+                     f"{' | '.join(pub_cells)} | {verdict} |")
+    return "\n".join(lines) + "\n"
+
+
+def _implemented(paper_method: str) -> bool:
+    """Whether a paper row is a method this package can run (``fmap_ours_opt`` is ``fmap_ours_opt_<setting>``)."""
+    return paper_method == "fmap_ours_opt" or is_method(paper_method)
+
+
+def build_paper_table(dataset: str, summary: Mapping[str, Mapping[str, float]], paper: Mapping[str, Any]) -> str:
+    """Every row of the paper's table for this dataset, our measured row beside it where we ran it."""
+    column = paper["datasets"].get(dataset)
+    if not column:
+        return f"# `{dataset}`\n\nThe paper has no published numbers for this dataset.\n"
+    ours_by_key: dict[str, list[str]] = {}
+    for method in summary:
+        ours_by_key.setdefault(paper_key(method), []).append(method)
+    lines = [f"# `{dataset}` against the paper ({column}), x 10^-3", "",
+             f"Source: {paper['source']}", "",
+             "| Paper method | Paper mean / 95th / max | Our method | Our mean / 95th / max | Verdict |",
+             "|---|---|---|---|---|"]
+    for key, entry in paper["methods"].items():
+        if column not in entry:
+            continue
+        pub = entry[column]
+        pub_cell = " / ".join(f"{v:.2f}" for v in pub)
+        for method in ours_by_key.get(key, [None]):
+            if method is None:
+                missing = ("implemented, not in `evaluate.methods` of this run" if _implemented(key)
+                           else "not implemented here (needs the authors' third-party code)")
+                lines.append(f"| {entry['label']} | {pub_cell} | {missing} | – | – |")
+                continue
+            st = summary[method]
+            ratio = st["mean"] * 1e3 / pub[0]
+            verdict = "matches or beats the paper" if ratio <= 1.0 else f"short of the paper: {ratio:.1f}x its mean error"
+            lines.append(f"| {entry['label']} | {pub_cell} | {method} | {_fmt(st['mean'])} / {_fmt(st['p95'])} / "
+                         f"{_fmt(st['max'])} | {verdict} |")
+    extra = [m for m in summary if paper_key(m) not in paper["methods"] or column not in paper["methods"][paper_key(m)]]
+    for method in extra:
+        st = summary[method]
+        lines.append(f"| (no published row) | – | {method} | {_fmt(st['mean'])} / {_fmt(st['p95'])} / {_fmt(st['max'])} | – |")
+    return "\n".join(lines) + "\n"
+
+
+def build_runtime(dataset: str, device: str, rows: Mapping[str, Mapping[str, float | None]], paper: Mapping[str, Any]) -> str:
+    """Markdown runtime table in the paper's columns, ours and the paper's."""
+    cols = ["pre-processing", "training", "testing", "post-processing", "total"]
+    lines = [f"# Runtime on `{dataset}` (seconds)", "",
+             f"Ours measured on: **{device}**. Paper: {paper['runtime_seconds']['device']}.", "",
+             "Pre-processing: mean per shape (mesh preparation + eigenbasis + descriptors, from the rules' "
+             "`benchmark:` files; geodesics are for evaluation only and listed separately). Training: the "
+             "train rule's wall time. Testing and post-processing (ICP): mean per pair, in-process timings. "
+             "Total = sum of the columns (as the paper).", "",
+             "| Method | " + " | ".join(cols) + " |", "|---|" + "---:|" * len(cols)]
+    for method, row in rows.items():
+        lines.append(f"| {method} (ours) | " + " | ".join(
+            "N/A" if row.get(c) is None else f"{row[c]:.3g}" for c in cols) + " |")
+    for method, values in paper["runtime_seconds"].items():
+        if method in ("device", "columns"):
+            continue
+        lines.append(f"| {method} (paper) | " + " | ".join("N/A" if v is None else f"{v:g}" for v in values) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_curves(path: str | os.PathLike, thresholds: np.ndarray, curves: Mapping[str, np.ndarray], title: str) -> None:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(5.5, 4.2), dpi=120)
+    ax = fig.subplots()
+    # one colour per base method, one line style per refinement, so 9+ curves stay readable
+    bases = list(dict.fromkeys(parse_method(m)["base"] for m in curves))
+    styles = {None: "-", "icp": "--", "zo": ":"}
+    for method, curve in curves.items():
+        spec = parse_method(method)
+        ax.plot(thresholds, curve, label=method, lw=1.8, color=f"C{bases.index(spec['base']) % 10}",
+                linestyle=styles.get(spec["refine"], "-"))
+    ax.set_xlabel("geodesic error (units of sqrt(area))")
+    ax.set_ylabel("fraction of correspondences")
+    ax.set_xlim(0, thresholds[-1])
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.set_title(title)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def plot_training_balance(path: str | os.PathLike, log_csv: str | os.PathLike, title: str) -> bool:
+    """Each weighted loss term, and its gradient norm w.r.t. the network, against the step.
+
+    Two log-scale panels from a training log (:func:`surfmnet.methods.training.train`): a user sees which term
+    steers. Returns False (nothing written) for a log without weighted terms (e.g. FMNet's).
+    """
+    from matplotlib.figure import Figure
+
+    log = np.genfromtxt(log_csv, delimiter=",", names=True)
+    names = log.dtype.names or ()
+    terms = [n[: -len("_weighted")] for n in names if n.endswith("_weighted")]
+    if not terms or log.size < 2:
+        return False
+    fig = Figure(figsize=(9, 3.6), dpi=110)
+    ax_value, ax_grad = fig.subplots(1, 2)
+    steps = np.atleast_1d(log["step"])
+    for i, term in enumerate(terms):
+        values = np.atleast_1d(log[f"{term}_weighted"])
+        ax_value.plot(steps, values, lw=1.0, color=f"C{i}", label=f"w·{term}")
+        grad = f"grad_{term}"
+        if grad in names:
+            g = np.atleast_1d(log[grad])
+            keep = np.isfinite(g)
+            ax_grad.plot(steps[keep], g[keep], "o-", ms=2.5, lw=1.0, color=f"C{i}", label=f"|d(w·{term})/dθ|")
+    for ax, label in ((ax_value, "weighted term"), (ax_grad, "gradient norm w.r.t. the network")):
+        ax.set_yscale("log")
+        ax.set_xlabel("step")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3, which="both")
+        if ax.lines:
+            ax.legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    return True
+
+
+def build_report(dataset: str, out_dir: str | os.PathLike, eval_dirs: Mapping[str, str | os.PathLike],
+                 preprocess_benchmarks: Sequence[str | os.PathLike], geodesic_benchmarks: Sequence[str | os.PathLike],
+                 train_benchmarks: Mapping[str, str | os.PathLike], curve_max: float = 0.25,
+                 train_logs: Mapping[str, str | os.PathLike] | None = None) -> dict[str, Any]:
+    """Assemble ``out_dir`` from the evaluation folders and benchmark files.
+
+    Parameters
+    ----------
+    eval_dirs : method -> folder written by :func:`surfmnet.evaluation.evaluate.evaluate_method`
+    preprocess_benchmarks : benchmark TSVs of the per-shape preprocessing rules,
+        ``<rule>/<shape>.tsv``: the pre-processing time per shape is the mean over shapes of the
+        sum over that shape's rules
+    train_benchmarks : model ("surfmnet_sub", "surfmnet_all", "fmnet") -> benchmark TSV of its training rule
+    train_logs : model -> its training log; each SURFMNet model gets ``training_<model>.png``
+        (:func:`plot_training_balance`)
+    """
+    out_dir = Path(out_dir)
+    with atomic_path(out_dir) as tmp:
+        tmp.mkdir()
+        paper = paper_results()
+        thresholds = np.linspace(0.0, curve_max, 101)
+
+        summary: dict[str, Any] = {"dataset": dataset, "device": None, "methods": {}, "units": "sqrt(area)"}
+        error_rows, curves, runtime_rows = [], {}, {}
+        pre = preprocess_seconds_per_shape(preprocess_benchmarks)
+        for method, folder in eval_dirs.items():
+            folder = Path(folder)
+            timing = json.loads((folder / "timing.json").read_text())
+            summary["device"] = timing["device"]
+            summary["device_name"] = timing.get("device_name", timing["device"])
+            summary.setdefault("warnings", [])
+            summary["warnings"] += [w for w in timing.get("warnings", []) if w not in summary["warnings"]]
+            # a link, not a copy: the maps stay in their evaluation folder
+            (tmp / "maps").mkdir(exist_ok=True)
+            os.symlink(os.path.relpath(Path(os.path.abspath(folder)) / "maps", Path(os.path.abspath(out_dir)) / "maps"),
+                       tmp / "maps" / method)
+            with open(folder / "pairs.csv") as fh:
+                for row in csv.DictReader(fh):
+                    error_rows.append({"method": method, **row})
+            errs = np.load(folder / "errors.npz")
+            spec = parse_method(method)
+            train_s = read_benchmark_seconds([train_benchmarks[spec["model"]]])[0] if spec["model"] in train_benchmarks else None
+            post = timing["post_seconds_per_pair"] if spec["refine"] else None
+            test = timing["test_seconds_per_pair"]
+            runtime_rows[method] = {"pre-processing": pre, "training": train_s, "testing": test,
+                                    "post-processing": post,
+                                    "total": sum(v for v in (pre, train_s, test, post) if v is not None)}
+            if len(errs["errors"]):
+                stats = summarise_errors(errs["errors"])
+                summary["methods"][method] = {**stats, "n_pairs": int(timing["n_evaluated"])}
+                curves[method] = error_curve(errs["errors"], thresholds)
+            else:
+                summary["methods"][method] = {"mean": None, "p95": None, "max": None, "n_pairs": 0,
+                                              "note": "no ground truth: maps written, evaluation skipped"}
+        evaluated = {m: s for m, s in summary["methods"].items() if s["mean"] is not None}
+        if not evaluated:
+            summary["evaluation"] = "skipped: the test shapes have no ground truth"
+            logger.warning("%s: no ground truth; evaluation skipped (maps are in %s/maps)", dataset, out_dir)
+        if geodesic_benchmarks:
+            summary["geodesics_seconds_per_shape"] = float(np.mean(read_benchmark_seconds(geodesic_benchmarks)))
+        column = paper["datasets"].get(dataset)
+        summary["paper"] = {m: dict(zip(("mean", "p95", "max"), [v * 1e-3 for v in paper["methods"][paper_key(m)][column]]))
+                            for m in summary["methods"] if column and column in paper["methods"].get(paper_key(m), {})}
+        summary["runtime_seconds"] = runtime_rows
+
+        with open(tmp / "summary.json", "w") as fh:
+            json.dump(summary, fh, indent=2)
+        fields = ["method", "source", "target", "mean", "p95", "max", "seconds_test", "seconds_post"]
+        with open(tmp / "errors.csv", "w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=fields)
+            writer.writeheader()
+            writer.writerows({k: r.get(k, "") for k in fields} for r in error_rows)
+        with open(tmp / "curves.csv", "w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(["threshold", *curves])
+            for i, th in enumerate(thresholds):
+                writer.writerow([f"{th:.4f}", *(f"{c[i]:.5f}" for c in curves.values())])
+        if curves:
+            plot_curves(tmp / "curves.png", thresholds, curves, f"{dataset}: correspondence accuracy")
+        for model, log_csv in (train_logs or {}).items():
+            plot_training_balance(tmp / f"training_{model}.png", log_csv, f"{dataset}: {model}, loss balance")
+        (tmp / "table.md").write_text(build_table(dataset, evaluated, paper))
+        (tmp / "paper_table.md").write_text(build_paper_table(dataset, evaluated, paper))
+        (tmp / "runtime.md").write_text(build_runtime(dataset, summary.get("device_name") or "?", runtime_rows, paper))
+    return summary

@@ -1,0 +1,409 @@
+"""The paper's studies: penalty ablation, sensitivity to K, loss/error correlation, texture transfer.
+
+Each study is an opt-in workflow target under ``results/studies/<dataset>/``; this module
+turns the evaluation folders and training logs of its variants into tables and plots.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from surfmnet.evaluation.metrics import summarise_errors
+
+logger = logging.getLogger(__name__)
+
+#: the paper's ablation combinations (supplementary table), as E1..E4 switches
+ABLATION_VARIANTS: dict[str, tuple[bool, bool, bool, bool]] = {
+    "E1+E2+E3+E4": (True, True, True, True),
+    "E3": (False, False, True, False),
+    "E1+E2+E3": (True, True, True, False),
+    "E1+E3+E4": (True, False, True, True),
+    "E1": (True, False, False, False),
+    "E2+E3+E4": (False, True, True, True),
+    "E1+E2+E4": (True, True, False, True),
+    "E2": (False, True, False, False),
+    "E4": (False, False, False, True),
+}
+
+
+def variant_slug(name: str) -> str:
+    """File-system name of a variant ("E1+E2" -> "E1_E2")."""
+    return name.replace("+", "_")
+
+
+_NO_STATS = {"mean": float("nan"), "p95": float("nan"), "max": float("nan")}
+
+
+def eval_stats(eval_dir: str | os.PathLike, default: dict[str, float] | None = None) -> dict[str, float] | None:
+    """Mean/p95/max over all evaluated points of an evaluation folder, or ``default`` without ground truth."""
+    errors = np.load(Path(eval_dir) / "errors.npz")["errors"]
+    return summarise_errors(errors) if len(errors) else default
+
+
+def _subplots(*args, **kwargs):
+    """A figure and its axes from matplotlib's object API (no global backend switch, no pyplot state)."""
+    from matplotlib.figure import Figure
+
+    size = {k: kwargs.pop(k) for k in ("figsize", "dpi") if k in kwargs}
+    fig = Figure(**size)
+    return fig, fig.subplots(*args, **kwargs)
+
+
+def describe_schedule(preset: Mapping[str, Any], k_eig: int | None = None, n_pairs: int | None = None) -> str:
+    """One line naming a study's training schedule and evaluation pairs, for its table and plot."""
+    parts = [f"preset `{preset.get('name', 'custom')}`: {preset['n_steps']} steps x {preset['batch_size']} pairs "
+             f"x {preset['n_samples']} vertices"]
+    if k_eig is not None:
+        parts.append(f"K = {k_eig}")
+    if n_pairs is not None:
+        parts.append(f"{n_pairs} test pairs")
+    return ", ".join(parts)
+
+
+def rank_agreement(ours: Sequence[float], paper: Sequence[float]) -> float | None:
+    """Spearman rank correlation of two error lists (None with fewer than 3 finite pairs)."""
+    from scipy.stats import spearmanr
+
+    both = [(o, p) for o, p in zip(ours, paper) if p is not None and np.isfinite(o)]
+    if len(both) < 3:
+        return None
+    return float(spearmanr([o for o, _ in both], [p for _, p in both])[0])
+
+
+def ablation_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, eval_dirs: Mapping[str, str | os.PathLike],
+                    paper: Mapping[str, Any], dataset: str, schedule: str = "",
+                    out_png: str | os.PathLike | None = None) -> list[dict[str, Any]]:
+    """Table of mean/p95/max per penalty subset, beside the paper's mean error (FAUST).
+
+    Also ranks the variants, ours and the paper's, and gives the Spearman correlation of the
+    two rankings: the studies run a short schedule, so the ordering is what can be compared.
+    """
+    published = paper.get("ablation", {})
+    rows = []
+    for name, folder in eval_dirs.items():
+        stats = eval_stats(folder, default=_NO_STATS)
+        rows.append({"variant": name, **stats, "paper_mean": published.get(name)})
+    _add_ranks(rows, "mean", "rank")
+    _add_ranks([r for r in rows if r["paper_mean"] is not None], "paper_mean", "paper_rank")
+    rho = rank_agreement([r["mean"] for r in rows], [r["paper_mean"] for r in rows])
+    with open(out_csv, "w", newline="") as fh:
+        fields = ["variant", "mean", "p95", "max", "rank", "paper_mean", "paper_rank"]
+        writer = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    lines = [f"# Ablation of the penalty terms on `{dataset}` (surfmnet_sub, units of sqrt(area))", ""]
+    if schedule:
+        lines += [f"Schedule: {schedule}.", ""]
+    lines += [f"Paper: {published.get('note', '')}", "",
+              "| Penalties | Mean | 95th pct | Max | Rank | Paper mean (FAUST) | Paper rank |",
+              "|---|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        pub = "–" if r["paper_mean"] is None else f"{r['paper_mean']:.3f}"
+        lines.append(f"| {r['variant']} | {r['mean']:.3f} | {r['p95']:.3f} | {r['max']:.3f} | {r.get('rank', '–')} "
+                     f"| {pub} | {r.get('paper_rank', '–')} |")
+    lines += ["", "Spearman rank correlation of our ordering with the paper's: "
+              + ("–" if rho is None else f"{rho:.2f}") + " (1: same order of the variants)."]
+    Path(out_md).write_text("\n".join(lines) + "\n")
+    if out_png is not None:
+        _ablation_plot(out_png, rows, dataset, schedule, rho)
+    return rows
+
+
+def _add_ranks(rows: list[dict[str, Any]], key: str, rank_key: str) -> None:
+    finite = sorted((r for r in rows if r[key] is not None and np.isfinite(r[key])), key=lambda r: r[key])
+    for i, r in enumerate(finite, 1):
+        r[rank_key] = i
+
+
+def _ablation_plot(out_png: str | os.PathLike, rows: Sequence[Mapping[str, Any]], dataset: str, schedule: str,
+                   rho: float | None) -> None:
+    x = np.arange(len(rows))
+    fig, ax = _subplots(figsize=(7.5, 3.8), dpi=120)
+    ax.bar(x - 0.2, [r["mean"] for r in rows], 0.4, label=f"ours ({dataset})")
+    ax.bar(x + 0.2, [np.nan if r["paper_mean"] is None else r["paper_mean"] for r in rows], 0.4,
+           label="paper (FAUST)", color="0.6")
+    ax.set_xticks(x, [r["variant"] for r in rows], rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("mean geodesic error")
+    title = "Ablation of the penalty terms"
+    if rho is not None:
+        title += f" (rank correlation with the paper {rho:.2f})"
+    ax.set_title(title, fontsize=10)
+    if schedule:
+        ax.text(0.01, 0.97, schedule.replace("`", ""), transform=ax.transAxes, va="top", fontsize=7)
+    ax.legend(fontsize=8, loc="upper right")
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out_png)
+
+
+def k_sensitivity_report(out_png: str | os.PathLike, out_csv: str | os.PathLike,
+                         eval_dirs: Mapping[int, str | os.PathLike], dataset: str,
+                         schedule: str = "") -> list[dict[str, Any]]:
+    """Mean error against the number of eigenfunctions K (line plot with the 95th percentile, and CSV)."""
+    rows = []
+    for k, folder in sorted(eval_dirs.items()):
+        stats = eval_stats(folder, default=_NO_STATS)
+        rows.append({"k": int(k), **stats})
+    with open(out_csv, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=["k", "mean", "p95", "max"])
+        writer.writeheader()
+        writer.writerows(rows)
+    fig, ax = _subplots(figsize=(5.5, 3.8), dpi=120)
+    ks = [r["k"] for r in rows]
+    ax.plot(ks, [r["mean"] for r in rows], "o-", lw=1.8, label="mean")
+    ax.plot(ks, [r["p95"] for r in rows], "s--", lw=1.2, color="0.5", label="95th percentile")
+    finite = [r for r in rows if np.isfinite(r["mean"])]
+    if finite:
+        best = min(finite, key=lambda r: r["mean"])
+        ax.annotate(f"best K = {best['k']}", (best["k"], best["mean"]), textcoords="offset points", xytext=(0, 8),
+                    ha="center", fontsize=8)
+    ax.set_xlabel("number of eigenfunctions K")
+    ax.set_ylabel("geodesic error")
+    ax.set_title(f"{dataset}: sensitivity to K (surfmnet_sub)", fontsize=10)
+    if schedule:
+        ax.text(0.01, 0.99, schedule.replace("`", ""), transform=ax.transAxes, va="top", fontsize=6.5)
+    ax.legend(fontsize=8, loc="center right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out_png)
+    return rows
+
+
+def pair_losses(model_path: str | os.PathLike, caches: Mapping[str, str | os.PathLike],
+                pairs: Sequence[tuple[str, str]], descriptor: str = "shot", seed: int = 0) -> list[float]:
+    """The unsupervised loss (weighted E1..E4) of a trained model on each pair, at full resolution.
+
+    Needs no ground truth, so it is what a user has to judge a map by; the correlation study
+    checks how well it ranks pairs by their true error.
+    """
+    import torch
+
+    from surfmnet.methods.training import load_model, load_shapes
+
+    model, _ = load_model(model_path)
+    names = sorted({s for pair in pairs for s in pair})
+    shapes = dict(zip(names, load_shapes([caches[n] for n in names], model.config.k_eig, descriptor,
+                                         model.config.in_dim, torch.device("cpu"))))
+    generator = torch.Generator().manual_seed(seed)
+    losses = []
+    with torch.no_grad():
+        for src, tgt in pairs:
+            batch = {}
+            for side, name in (("1", src), ("2", tgt)):
+                shape = shapes[name]
+                for key in ("feats", "evecs", "mass", "evals"):
+                    batch[f"{key}_{side}"] = getattr(shape, key)[None]
+            losses.append(float(model.loss(batch, generator=generator)["total"]))
+    return losses
+
+
+def _pair_errors(eval_dir: str | os.PathLike) -> dict[tuple[str, str], float]:
+    with open(Path(eval_dir) / "pairs.csv") as fh:
+        return {(r["source"], r["target"]): float(r["mean"]) for r in csv.DictReader(fh) if r["mean"] not in ("", "nan")}
+
+
+def correlation_report(out_png: str | os.PathLike, out_json: str | os.PathLike, train_log: str | os.PathLike,
+                       snapshot_evals: Mapping[int, str | os.PathLike], dataset: str, window: int = 20,
+                       pair_loss: Mapping[tuple[str, str], float] | None = None) -> dict[str, Any]:
+    """Unsupervised loss against true geodesic error: over training, and (optionally) over test pairs.
+
+    Over training: the training log's loss (mean over the ``window`` steps before each snapshot)
+    against the true mean geodesic error of that snapshot. Over pairs (``pair_loss``, the final
+    model's loss per test pair, see :func:`pair_losses`): against each pair's mean error in the
+    last snapshot's evaluation. Scatter plots and Pearson (log loss) / Spearman coefficients.
+    """
+    from scipy.stats import pearsonr, spearmanr
+
+    log = np.genfromtxt(train_log, delimiter=",", names=True)
+    losses, errors, steps = [], [], []
+    for step, folder in sorted(snapshot_evals.items()):
+        stats = eval_stats(folder)
+        if stats is None:
+            continue
+        recent = log["total"][(log["step"] > step - window) & (log["step"] <= step)]
+        losses.append(float(np.mean(recent)))
+        errors.append(stats["mean"])
+        steps.append(int(step))
+    if len(losses) < 3:
+        raise ValueError(f"need at least 3 evaluated snapshots for a correlation, got {len(losses)}")
+    result: dict[str, Any] = {"dataset": dataset, "steps": steps, "loss": losses, "geodesic_error": errors,
+                              "pearson_r": float(pearsonr(np.log(losses), errors)[0]),
+                              "spearman_rho": float(spearmanr(losses, errors)[0])}
+    per_pair = None
+    if pair_loss:
+        last_errors = _pair_errors(snapshot_evals[steps[-1]])
+        keys = [k for k in pair_loss if k in last_errors]
+        if len(keys) >= 3:
+            pl = np.array([pair_loss[k] for k in keys])
+            pe = np.array([last_errors[k] for k in keys])
+            per_pair = {"pairs": [list(k) for k in keys], "loss": pl.tolist(), "geodesic_error": pe.tolist(),
+                        "step": steps[-1], "pearson_r": float(pearsonr(np.log(pl), pe)[0]),
+                        "spearman_rho": float(spearmanr(pl, pe)[0])}
+            result["per_pair"] = per_pair
+    Path(out_json).write_text(json.dumps(result, indent=2))
+
+    n_panels = 2 if per_pair else 1
+    fig, axes = _subplots(1, n_panels, figsize=(5.2 * n_panels, 3.9), dpi=120, squeeze=False)
+    ax = axes[0, 0]
+    # log10 on a linear axis: the losses span less than a decade, where log-axis labels fail
+    sc = ax.scatter(np.log10(losses), errors, c=steps, cmap="viridis")
+    fig.colorbar(sc, ax=ax, label="training step")
+    ax.set_ylabel("mean geodesic error (ground truth)")
+    ax.set_title(f"over training: Pearson r = {result['pearson_r']:.2f}, Spearman = {result['spearman_rho']:.2f}",
+                 fontsize=9)
+    if per_pair:
+        ax2 = axes[0, 1]
+        ax2.scatter(np.log10(per_pair["loss"]), per_pair["geodesic_error"], s=12, alpha=0.7)
+        ax2.set_title(f"over test pairs (step {per_pair['step']}): Pearson r = {per_pair['pearson_r']:.2f}, "
+                      f"Spearman = {per_pair['spearman_rho']:.2f}", fontsize=9)
+        ax2.set_ylabel("pair's mean geodesic error")
+    for a in axes[0]:
+        a.set_xlabel("log10 unsupervised loss (E1..E4, weighted)")
+        a.grid(alpha=0.3)
+    fig.suptitle(f"{dataset}: unsupervised loss against the true error", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out_png)
+    return result
+
+
+def texture_pictures(out_dir: str | os.PathLike, cache_paths: Mapping[str, str | os.PathLike],
+                     map_dirs: Mapping[str, str | os.PathLike], pairs: Sequence[tuple[str, str]]) -> list[Path]:
+    """Texture transfer pictures (source | ground truth | each method) for a few test pairs.
+
+    ``map_dirs[method]`` holds ``<src>__<tgt>.txt`` (p2p_12: target vertex per source vertex). The
+    texture lives on the *target* of each map file and is pulled back onto the source, so each
+    panel shows the source shape coloured through the map.
+    """
+    from surfmnet.cache import read_h5
+    from surfmnet.evaluation.render import render_transfer_figure
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for src, tgt in pairs:
+        s, _ = read_h5(cache_paths[src], ["verts", "faces"])
+        t, _ = read_h5(cache_paths[tgt], ["verts", "faces"])
+        maps = {m: np.loadtxt(Path(d) / f"{src}__{tgt}.txt", dtype=np.int64) for m, d in map_dirs.items()}
+        gt = None
+        try:
+            cs = read_h5(cache_paths[src], ["corres"])[0]["corres"]
+            ct = read_h5(cache_paths[tgt], ["corres"])[0]["corres"]
+            n = min(len(cs), len(ct))
+            # dense ground truth on the source: nearest ground-truth point's partner
+            from scipy.spatial import cKDTree
+
+            _, nearest = cKDTree(s["verts"][cs[:n]]).query(s["verts"])
+            gt = ct[:n][nearest]
+        except Exception:  # no ground truth: panels without it
+            gt = None
+        path = out_dir / f"{src}__{tgt}.png"
+        # render_transfer_figure colours its `source` and pulls colours back onto `target` via p2p maps
+        # (target vertex -> source vertex), which is our p2p_12 with the roles of the shapes swapped
+        render_transfer_figure(path, (t["verts"], t["faces"].astype(np.int64)), (s["verts"], s["faces"].astype(np.int64)),
+                               maps, gt_p2p_21=gt)
+        written.append(path)
+    return written
+
+
+def evaluate_snapshots(out_json: str | os.PathLike, snapshot_dir: str | os.PathLike, final_model: str | os.PathLike,
+                       caches: Mapping[str, str | os.PathLike], geodesics: Mapping[str, str | os.PathLike],
+                       pairs: Sequence[tuple[str, str]], work_dir: str | os.PathLike, descriptor: str = "shot",
+                       device: str = "auto") -> list[dict[str, Any]]:
+    """Evaluate every snapshot of a training run, and its final model, on ``pairs``.
+
+    Writes ``out_json``: one row per snapshot, ``{"step", "seconds", "mean", "p95", "max", "eval"}``
+    (``eval``: its evaluation folder under ``work_dir``), the final model last.
+    """
+    from surfmnet.evaluation.evaluate import evaluate_method
+    from surfmnet.methods.training import load_checkpoint
+
+    work_dir = Path(work_dir)
+    checkpoints = sorted(Path(snapshot_dir).glob("step_*.pt")) + [Path(final_model)]
+    rows = []
+    for ckpt in checkpoints:
+        state = load_checkpoint(ckpt)
+        step = int(state["step"])
+        folder = work_dir / ("final" if ckpt == Path(final_model) else f"step_{step:06d}")
+        evaluate_method("surfmnet_sub", ckpt, caches, geodesics, pairs, folder, descriptor=descriptor,
+                        progress=False, device=device)
+        stats = eval_stats(folder, default=_NO_STATS)
+        rows.append({"step": step, "seconds": float((state.get("extra") or {}).get("seconds", float("nan"))),
+                     **stats, "eval": str(folder)})
+    rows = [r for i, r in enumerate(rows) if i == len(rows) - 1 or r["step"] != rows[-1]["step"]]
+    Path(out_json).write_text(json.dumps(rows, indent=2))
+    return rows
+
+
+def training_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, out_png: str | os.PathLike,
+                    curves: Mapping[str, str | os.PathLike], overrides: Mapping[str, Mapping[str, Any]],
+                    train_logs: Mapping[str, str | os.PathLike], dataset: str, schedule: str = "") -> list[dict[str, Any]]:
+    """The training study: each variant's error at the end of the common wall-clock budget, and its curve.
+
+    ``curves``: variant -> JSON of :func:`evaluate_snapshots`; ``overrides``: what each variant changes;
+    ``train_logs``: variant -> training CSV (steps and seconds per step).
+    """
+    rows = []
+    for name, path in curves.items():
+        points = json.loads(Path(path).read_text())
+        final = points[-1]
+        log = np.genfromtxt(train_logs[name], delimiter=",", names=True)
+        steps = int(np.atleast_1d(log["step"])[-1])
+        seconds = float(np.atleast_1d(log["seconds"])[-1])
+        rows.append({"variant": name, "overrides": json.dumps(dict(overrides.get(name, {})), sort_keys=True),
+                     "steps": steps, "seconds_per_step": seconds / max(steps, 1), "mean": final["mean"],
+                     "p95": final["p95"], "max": final["max"], "curve": points})
+    _add_ranks(rows, "mean", "rank")
+    for r in rows:
+        r.setdefault("rank", len(rows))
+    with open(out_csv, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=["variant", "rank", "mean", "p95", "max", "steps", "seconds_per_step",
+                                                "overrides"])
+        writer.writeheader()
+        writer.writerows({k: r[k] for k in writer.fieldnames} for r in rows)
+    lines = [f"# Training study: {dataset}", "", f"Schedule: {schedule}." if schedule else "", "",
+             "Each variant trains under the same wall-clock budget on the train split (no ground truth) and is "
+             "evaluated on the same test pairs (`surfmnet_sub`, no refinement). Errors x 1e-3.", "",
+             "| rank | variant | mean | 95th | max | steps | s / step | changes |", "|---|---|---|---|---|---|---|---|"]
+    for r in sorted(rows, key=lambda r: r["rank"]):
+        lines.append(f"| {r['rank']} | `{r['variant']}` | {_fmt3(r['mean'])} | {_fmt3(r['p95'])} | {_fmt3(r['max'])} "
+                     f"| {r['steps']} | {r['seconds_per_step']:.3f} | `{r['overrides']}` |")
+    Path(out_md).write_text("\n".join(lines) + "\n")
+    fig, ax = _subplots(figsize=(6.5, 4.2), dpi=120)
+    for r in sorted(rows, key=lambda r: r["rank"]):
+        pts = [p for p in r["curve"] if np.isfinite(p["seconds"]) and np.isfinite(p["mean"])]
+        ax.plot([p["seconds"] / 60 for p in pts], [p["mean"] for p in pts], "o-", lw=1.4, ms=3,
+                label=f"{r['variant']} ({r['mean'] * 1e3:.1f})")
+    ax.set_xlabel("training time (minutes, wall clock)")
+    ax.set_ylabel("mean geodesic error")
+    ax.set_title(f"{dataset}: error against training time", fontsize=10)
+    if schedule:
+        ax.text(0.01, 0.99, schedule.replace("`", ""), transform=ax.transAxes, va="top", fontsize=6.5)
+    ax.legend(fontsize=6.5, loc="upper right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out_png)
+    return rows
+
+
+def correlation_study(out_png: str | os.PathLike, out_json: str | os.PathLike, curve_json: str | os.PathLike,
+                      train_log: str | os.PathLike, final_model: str | os.PathLike,
+                      caches: Mapping[str, str | os.PathLike], pairs: Sequence[tuple[str, str]], dataset: str,
+                      descriptor: str = "shot", seed: int = 0) -> dict[str, Any]:
+    """Loss against error from a run's evaluated snapshots (:func:`evaluate_snapshots`), plus the final
+    model's loss per test pair (:func:`pair_losses`) against that pair's error."""
+    evals = {int(p["step"]): p["eval"] for p in json.loads(Path(curve_json).read_text())}
+    losses = pair_losses(final_model, caches, pairs, descriptor=descriptor, seed=seed)
+    return correlation_report(out_png, out_json, train_log, evals, dataset,
+                              pair_loss=dict(zip(map(tuple, pairs), losses)))
+
+
+def _fmt3(x: float) -> str:
+    return f"{x * 1e3:.1f}" if x is not None and np.isfinite(x) else "-"

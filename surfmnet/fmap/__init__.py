@@ -1,0 +1,3 @@
+"""Functional-map layer: projection and closed-form solve, the structural penalties E1..E4, p2p <->
+functional-map conversions, ICP and ZoomOut.
+"""

@@ -1,0 +1,116 @@
+"""The functional-map layer: spectral coefficients ``A = Phi^+ F`` and the closed-form
+least-squares map ``C_12``, and the vertex sub-sampling of a training step. Shape conventions:
+``docs/design/conventions.md``.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+
+def _check_spectral(evecs: Tensor, mass: Tensor, feats: Tensor | None = None) -> None:
+    if evecs.ndim != 3:
+        raise ValueError(f"evecs must be (B, V, K), got {tuple(evecs.shape)}")
+    B, V, _ = evecs.shape
+    if mass.shape != (B, V):
+        raise ValueError(f"mass must be (B, V) = {(B, V)}, got {tuple(mass.shape)}")
+    if feats is not None and (feats.ndim != 3 or feats.shape[:2] != (B, V)):
+        raise ValueError(f"feats must be (B, V, D) with (B, V) = {(B, V)}, got {tuple(feats.shape)}")
+
+def subsample_vertices(
+    n_samples: int, evecs: Tensor, mass: Tensor, feats: Tensor, generator: torch.Generator | None = None
+) -> tuple[Tensor, Tensor, Tensor]:
+    """Draw ``n_samples`` vertices uniformly without replacement, independently per batch item.
+
+    Parameters
+    ----------
+    n_samples : int
+        Number of vertices to keep (clamped to V).
+    evecs : (B, V, K) float
+    mass : (B, V) float
+        Lumped vertex areas of the full shape.
+    feats : (B, V, D) float
+    generator : torch.Generator, optional
+
+    Returns
+    -------
+    evecs_s : (B, n, K) float
+    mass_s : (B, n) float
+        ``mass`` at the samples times ``V / n``: an unbiased estimate of the mass matrix, so that
+        ``evecs_s^T diag(mass_s) evecs_s ~ I``.
+    feats_s : (B, n, D) float
+    """
+    _check_spectral(evecs, mass, feats)
+    B, V, _ = evecs.shape
+    n = min(int(n_samples), V)
+    # argsort of iid uniforms = one random permutation per batch item; drawn on the generator's
+    # device so a CPU generator also drives GPU batches
+    rand_device = generator.device if generator is not None else evecs.device
+    idx = torch.rand(B, V, generator=generator, device=rand_device).argsort(dim=1)[:, :n].to(evecs.device)  # (B, n)
+
+    def take(t: Tensor) -> Tensor:
+        return torch.gather(t, 1, idx[..., None].expand(-1, -1, t.shape[-1]))
+
+    return take(evecs), torch.gather(mass, 1, idx) * (V / n), take(feats)
+
+def project(evecs: Tensor, mass: Tensor, feats: Tensor) -> Tensor:
+    """Spectral coefficients ``A = Phi^+ F = Phi^T diag(mass) F``.
+
+    Parameters
+    ----------
+    evecs : (B, V, K) float
+    mass : (B, V) float
+        Vertex areas; on sub-sampled vertices already rescaled by V/n (module docstring).
+    feats : (B, V, D) float
+
+    Returns
+    -------
+    A : (B, K, D) float
+    """
+    _check_spectral(evecs, mass, feats)
+    return (evecs * mass[..., None]).transpose(1, 2) @ feats  # (B, K, V) @ (B, V, D)
+
+def solve_fmap(A_1: Tensor, A_2: Tensor, eps: float = 1e-6) -> Tensor:
+    """Least-squares functional map ``C_12 = argmin_C ||C A_1 - A_2||^2 + lam ||C||^2``.
+
+    Transposed, this is the ridge regression ``min ||A_1^T X - A_2^T||^2 + lam ||X||^2`` with
+    ``X = C_12^T``, solved stably as the ordinary least-squares problem on the stacked matrix
+    ``[A_1^T; sqrt(lam) I]`` via a reduced QR and a triangular solve. Unlike the normal equations
+    (Cholesky of ``A_1 A_1^T``, as TF's ``matrix_solve_ls``) this does not square the condition
+    number, and the stacked matrix always has full column rank, so R is invertible and the QR
+    backward is well defined even for rank-deficient ``A_1``.
+
+    Parameters
+    ----------
+    A_1 : (B, K1, D) float
+        Descriptor coefficients on shape 1 (D descriptors as columns).
+    A_2 : (B, K2, D) float
+        Descriptor coefficients on shape 2.
+    eps : float
+        Relative ridge: ``lam = eps * ||A_1||_F^2 / K1`` per batch item (mean squared singular
+        value of A_1 times eps), so the regularisation is scale-free. ``eps = 0`` gives plain
+        least squares (requires full-rank A_1).
+
+    Returns
+    -------
+    C_12 : (B, K2, K1) float
+    """
+    if A_1.ndim != 3 or A_2.ndim != 3:
+        raise ValueError(f"A_1, A_2 must be (B, K, D), got {tuple(A_1.shape)}, {tuple(A_2.shape)}")
+    if A_1.shape[0] != A_2.shape[0] or A_1.shape[2] != A_2.shape[2]:
+        raise ValueError(f"A_1 {tuple(A_1.shape)} and A_2 {tuple(A_2.shape)} must share B and D")
+    B, K1, D = A_1.shape
+    M = A_1.transpose(1, 2)  # (B, D, K1)
+    rhs = A_2.transpose(1, 2)  # (B, D, K2)
+    if eps > 0:
+        # mean squared singular value; the floor keeps lam > 0 for an all-zero A_1
+        scale = (A_1.square().sum(dim=(1, 2)) / K1).clamp_min(torch.finfo(A_1.dtype).tiny)
+        ridge = (eps * scale).sqrt()[:, None, None] * torch.eye(K1, dtype=A_1.dtype, device=A_1.device)
+        M = torch.cat([M, ridge], dim=1)  # (B, D + K1, K1)
+    elif D < K1:
+        raise ValueError(f"eps=0 needs D >= K1 for a unique solution, got D={D}, K1={K1}")
+    Q, R = torch.linalg.qr(M, mode="reduced")  # Q (B, D[+K1], K1), R (B, K1, K1)
+    # The ridge rows of the right-hand side are zero, so only the first D rows of Q matter.
+    X = torch.linalg.solve_triangular(R, Q[:, :D].transpose(1, 2) @ rhs, upper=True)  # (B, K1, K2)
+    return X.transpose(1, 2)  # (B, K2, K1)

@@ -1,0 +1,465 @@
+"""Unsupervised SURFMNet training on a collection of per-shape caches.
+
+Details: ``docs/design/methods_training.md``.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import os
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from surfmnet.atomic import atomic_path
+from surfmnet.cache import read_cache
+from surfmnet.errors import InputError
+from surfmnet.fmap.layer import subsample_vertices
+from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
+
+logger = logging.getLogger(__name__)
+
+CHECKPOINT_VERSION = 1
+#: training precision -> autocast dtype of the descriptor network
+PRECISIONS = {"float32": None, "bf16": torch.bfloat16}
+
+
+@dataclass
+class TrainConfig:
+    """Training schedule (a preset of ``config.yaml``) and reproducibility settings."""
+
+    batch_size: int = 4
+    n_steps: int = 500
+    lr: float = 1e-3
+    n_samples: int = 1500
+    checkpoint_every: int = 100
+    seed: int = 0
+    descriptor: str = "shot"
+    device: str = "auto"
+    preset: str = "custom"
+    #: ``float32``, or ``bf16``: the descriptor network under bfloat16 autocast (CPUs with BF16
+    #: units, recent GPUs); the map solve and the losses stay in float32
+    precision: str = "float32"
+    #: wall-clock budget: stop after this many seconds even before ``n_steps`` (None: no budget)
+    max_seconds: float | None = None
+    #: every this many steps, log each weighted term's gradient norm w.r.t. the network (0: never)
+    grad_norm_every: int = 0
+
+    def __post_init__(self) -> None:
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {sorted(PRECISIONS)}, got {self.precision!r}")
+        if self.n_samples < 0:
+            raise ValueError(f"n_samples must be >= 0 (0: every vertex), got {self.n_samples}")
+
+
+@dataclass
+class ShapeTensors:
+    """One shape's inputs on the training device. feats (V,D), evecs (V,K), mass (V,), evals (K,)."""
+
+    name: str
+    feats: torch.Tensor
+    evecs: torch.Tensor
+    mass: torch.Tensor
+    evals: torch.Tensor
+    params: dict = field(default_factory=dict)  # preprocessing parameters of the cache
+
+
+#: model fields a workflow ``model`` section, a preset or a study override may set
+MODEL_KEYS = ("n_blocks", "activation", "k_eig", "weights", "enabled", "e4_fraction", "e4_scale", "e4_normalise",
+              "e3_evals", "zero_init")
+#: schedule fields of a preset (and of study overrides)
+SCHEDULE_KEYS = ("batch_size", "n_steps", "lr", "n_samples", "checkpoint_every", "precision", "max_seconds",
+                 "grad_norm_every")
+
+
+def configs_from_workflow(model: dict[str, Any], preset: dict[str, Any], seed: int, descriptor: str, device: str,
+                          overrides: dict[str, Any] | None = None) -> tuple[SurfmnetConfig, TrainConfig]:
+    """Model and training configs from the workflow's ``model`` section and a ``presets`` entry.
+
+    A preset may override any model field (:data:`MODEL_KEYS`, e.g. ``k_eig``); ``overrides``
+    (studies) may override any model or schedule field (e.g. ``enabled`` for the ablation,
+    ``k_eig`` for the K sensitivity, ``n_samples`` for the training study).
+    """
+    fields = {name: model[name] for name in MODEL_KEYS if name in model}
+    fields.update({name: preset[name] for name in MODEL_KEYS if name in preset})
+    fields["n_samples"] = preset["n_samples"]
+    overrides = dict(overrides or {})
+    fields.update({k: v for k, v in overrides.items() if k in MODEL_KEYS})
+    schedule = {k: preset[k] for k in SCHEDULE_KEYS if k in preset}
+    schedule.update({k: v for k, v in overrides.items() if k in SCHEDULE_KEYS})
+    unknown = set(overrides) - set(MODEL_KEYS) - set(SCHEDULE_KEYS)
+    if unknown:
+        raise ValueError(f"unknown training overrides {sorted(unknown)}")
+    train_config = TrainConfig(**schedule, seed=seed, descriptor=descriptor, device=device,
+                               preset=preset.get("name", "custom"))
+    return SurfmnetConfig(**fields), train_config
+
+
+def pick_device(requested: str = "auto") -> torch.device:
+    """``auto``: CUDA when available, else CPU."""
+    if requested == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if requested == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError("device 'cuda' requested but torch.cuda.is_available() is False")
+    return torch.device(requested)
+
+
+def describe_device(device: torch.device) -> str:
+    """Human-readable device: GPU name, or CPU model and the threads torch uses."""
+    if device.type == "cuda":
+        return f"cuda ({torch.cuda.get_device_name(device)})"
+    model = ""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            model = next((ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")), "")
+    except OSError:
+        pass
+    import platform
+
+    return f"cpu ({model or platform.processor() or 'unknown'}, {torch.get_num_threads()} threads)"
+
+
+def load_shapes(cache_paths: Sequence[str | os.PathLike], k: int, descriptor: str, in_dim: int,
+                device: torch.device) -> list[ShapeTensors]:
+    """Read caches and move the training inputs to ``device`` as float32."""
+    shapes = []
+    for path in cache_paths:
+        data, attrs = read_cache(path, names=["mass", "evals", "evecs", descriptor], k=k,
+                                 descriptor=descriptor, descriptor_dim=in_dim)
+        to = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32), device=device)  # noqa: E731
+        shapes.append(ShapeTensors(name=str(attrs.get("shape", Path(path).stem)), feats=to(data[descriptor]),
+                                   evecs=to(data["evecs"]), mass=to(data["mass"]), evals=to(data["evals"]),
+                                   params=dict(attrs.get("params", {}))))
+    return shapes
+
+
+def sample_batch(shapes: Sequence[ShapeTensors], batch_size: int, n_samples: int,
+                 generator: torch.Generator) -> dict[str, torch.Tensor]:
+    """A batch of random pairs of distinct shapes with independently sub-sampled vertices.
+
+    ``n_samples`` vertices of each shape (capped by the smallest shape), or, with
+    ``n_samples = 0``, every vertex of each shape: shapes with fewer vertices than the
+    largest of the batch are padded with zero-mass rows, which no projection, operator or
+    norm sees.
+
+    Returns feats_i (B,n,D), evecs_i (B,n,K), mass_i (B,n) (rescaled, see
+    :func:`surfmnet.fmap.layer.subsample_vertices`), evals_i (B,K) and sample_fraction_i (B,)
+    (n / V, 1 for whole shapes) for i = 1, 2.
+    """
+    n_shapes = len(shapes)
+    n = min(n_samples, min(len(s.mass) for s in shapes)) if n_samples else 0
+    first = torch.randint(n_shapes, (batch_size,), generator=generator)
+    # a uniform draw among the other shapes: offset in 1..n-1
+    second = (first + torch.randint(1, n_shapes, (batch_size,), generator=generator)) % n_shapes
+    batch: dict[str, list[torch.Tensor]] = {}
+    for side, picks in (("1", first), ("2", second)):
+        for key in ("feats", "evecs", "mass", "evals", "sample_fraction"):
+            batch[f"{key}_{side}"] = []
+        for i in picks.tolist():
+            s = shapes[i]
+            if n:
+                evecs, mass, feats = subsample_vertices(n, s.evecs[None], s.mass[None], s.feats[None],
+                                                        generator=generator if s.evecs.device.type == "cpu" else None)
+                evecs, mass, feats = evecs[0], mass[0], feats[0]
+            else:
+                evecs, mass, feats = s.evecs, s.mass, s.feats
+            batch[f"feats_{side}"].append(feats)
+            batch[f"evecs_{side}"].append(evecs)
+            batch[f"mass_{side}"].append(mass)
+            batch[f"evals_{side}"].append(s.evals)
+            batch[f"sample_fraction_{side}"].append(s.mass.new_tensor(len(mass) / len(s.mass)))
+    return {k: _stack_padded(v) for k, v in batch.items()}
+
+
+def _stack_padded(tensors: Sequence[torch.Tensor]) -> torch.Tensor:
+    """Stack along a new batch dim, zero-padding the first dim to the longest (zero mass = absent)."""
+    longest = max((t.shape[0] if t.ndim else 0) for t in tensors)
+    if all((t.shape[0] if t.ndim else 0) == longest for t in tensors):
+        return torch.stack(list(tensors))
+    return torch.stack([torch.nn.functional.pad(t, (0, 0) * (t.ndim - 1) + (0, longest - t.shape[0]))
+                        for t in tensors])
+
+
+def save_checkpoint(path: str | os.PathLike, model: SURFMNet, optimizer: torch.optim.Optimizer | None,
+                    step: int, train_config: TrainConfig, generator: torch.Generator | None = None,
+                    extra: dict[str, Any] | None = None, training_log: dict[str, Any] | None = None) -> None:
+    """Atomically write a checkpoint that carries its configs (loadable with ``weights_only=True``).
+
+    ``training_log`` (rolling checkpoints): ``{"rows": [[step, seconds, ...], ...], "elapsed": s}``,
+    the log up to ``step``, so a resumed run rebuilds its log even when the file is gone
+    (Snakemake deletes the outputs of an interrupted job, the log among them).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = {
+        "checkpoint_version": CHECKPOINT_VERSION,
+        "model_config": model.config.to_dict(),
+        "train_config": asdict(train_config),
+        "state_dict": model.state_dict(),
+        "step": step,
+        "extra": extra or {},
+    }
+    if training_log is not None:
+        state["training_log"] = training_log
+    if optimizer is not None:
+        state["optimizer"] = optimizer.state_dict()
+    if generator is not None:
+        state["generator"] = generator.get_state()
+    with atomic_path(path) as tmp:
+        torch.save(state, tmp)
+
+
+def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """Load a checkpoint safely (``weights_only=True``) and check its version."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "checkpoint does not exist (train a model first)")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # torch's pickle-protocol notes are noise to a user
+            state = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as err:  # unpickling errors come in many types
+        # torch's own message advises weights_only=False, i.e. running the file's code: not repeated
+        raise InputError(path, f"not a surfmnet checkpoint (it cannot be read as one safely: "
+                         f"{type(err).__name__})") from None
+    if not isinstance(state, dict) or state.get("checkpoint_version") != CHECKPOINT_VERSION:
+        raise InputError(path, f"checkpoint version {state.get('checkpoint_version') if isinstance(state, dict) else '?'} "
+                         f"is not the supported {CHECKPOINT_VERSION}")
+    return state
+
+
+def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> tuple[SURFMNet, dict[str, Any]]:
+    """Model in eval mode plus the checkpoint dict (configs, step, extra)."""
+    state = load_checkpoint(path, map_location=device)
+    try:
+        model = SURFMNet(SurfmnetConfig.from_dict(state["model_config"]))
+        model.load_state_dict(state["state_dict"])
+    except (ValueError, RuntimeError, KeyError) as err:
+        raise InputError(path, f"checkpoint does not match this version of the model ({err})") from None
+    model.to(device).eval()
+    return model, state
+
+
+def resume_from(path: Path, model: SURFMNet, optimizer: torch.optim.Optimizer, generator: torch.Generator,
+                train_config: TrainConfig, expected_extra: dict[str, Any] | None = None) -> tuple[int, dict[str, Any]]:
+    """Load a compatible rolling checkpoint into model, optimizer and generator.
+
+    Returns its step and its ``training_log`` (see :func:`save_checkpoint`; empty in older
+    checkpoints), or ``(0, {})`` (start from scratch, with a warning) when the checkpoint was
+    written with another model or training config, or lacks the ``expected_extra`` entries
+    (e.g. another method).
+    """
+    state = load_checkpoint(path)
+    extra = state.get("extra") or {}
+    if any(extra.get(k) != v for k, v in (expected_extra or {}).items()):
+        logger.warning("resume checkpoint %s is from another method (%s); starting from scratch", path, extra)
+        return 0, {}
+    if state["model_config"] != model.config.to_dict():
+        logger.warning("resume checkpoint %s has another model config; starting from scratch", path)
+        return 0, {}
+    saved = {k: v for k, v in dict(state["train_config"]).items() if k != "device"}
+    if saved != {k: v for k, v in asdict(train_config).items() if k != "device"}:
+        logger.warning("resume checkpoint %s has another training config; starting from scratch", path)
+        return 0, {}
+    model.load_state_dict(state["state_dict"])
+    optimizer.load_state_dict(state["optimizer"])
+    generator.set_state(state["generator"])
+    logger.info("resuming from %s at step %d", path, state["step"])
+    return int(state["step"]), dict(state.get("training_log") or {})
+
+
+def log_rows_up_to(log_csv: Path, step: int) -> list[list[str]]:
+    """The rows of an existing log up to ``step`` (rows after the checkpoint are redone)."""
+    if not log_csv.exists():
+        return []
+    with open(log_csv) as fh:
+        rows = list(csv.reader(fh))[1:]
+    return [r for r in rows if r and int(r[0]) <= step]
+
+
+def setup_training(cache_paths: Sequence[str | os.PathLike], model_config: SurfmnetConfig,
+                   train_config: TrainConfig) -> tuple[SURFMNet, list[ShapeTensors], torch.optim.Optimizer,
+                                                       torch.Generator, torch.device]:
+    """Seeded model, shapes, optimizer and random stream for a training run on ``cache_paths``.
+
+    The network keeps the caches' descriptor width (352 for SHOT with 11 bins, ``n_energies``
+    for WKS, ...) and ``train_config.n_samples``; the rest of ``model_config`` is used as given.
+    """
+    if len(cache_paths) < 2:
+        raise ValueError(f"training needs at least two shapes, got {len(cache_paths)}")
+    device = pick_device(train_config.device)
+    torch.manual_seed(train_config.seed)
+    np.random.seed(train_config.seed)
+    width = read_cache(cache_paths[0], names=[train_config.descriptor])[0][train_config.descriptor].shape[1]
+    model_config = SurfmnetConfig.from_dict({**model_config.to_dict(), "n_samples": train_config.n_samples,
+                                             "in_dim": int(width)})
+    model = SURFMNet(model_config).to(device)
+    shapes = load_shapes(cache_paths, model_config.k_eig, train_config.descriptor, model_config.in_dim, device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=train_config.lr)
+    generator = torch.Generator().manual_seed(train_config.seed)
+    return model, shapes, optimizer, generator, device
+
+
+def run_steps(step_loss: Callable[[int], dict[str, torch.Tensor]], model: SURFMNet, optimizer: torch.optim.Optimizer,
+              generator: torch.Generator, train_config: TrainConfig, log_csv: str | os.PathLike,
+              columns: Sequence[str], objective: str, resume_path: str | os.PathLike | None = None,
+              checkpoint_extra: dict[str, Any] | None = None, progress: bool = True, desc: str = "train",
+              snapshot_dir: str | os.PathLike | None = None, snapshot_every: int = 0,
+              snapshot_seconds: float = 0.0) -> tuple[dict[str, float], int, int]:
+    """The resumable optimisation loop shared by SURFMNet and FMNet training.
+
+    Parameters
+    ----------
+    step_loss : callable
+        ``step_loss(step)`` draws a batch from ``generator`` and returns named scalar tensors, among
+        them ``objective``.
+    columns : names of ``step_loss``'s outputs logged per step (``log_csv``: step, seconds, *columns);
+        a column a step does not return (e.g. gradient norms, every N steps) is left empty
+    objective : the output minimised
+    resume_path : rolling checkpoint, written every ``checkpoint_every`` steps; if present and
+        compatible (same configs and ``checkpoint_extra``), the loop resumes from it
+    snapshot_dir, snapshot_every : also keep ``snapshot_dir/step_<n>.pt`` every ``snapshot_every`` steps
+    snapshot_seconds : also keep a snapshot each time this many more seconds of training have passed
+        (convergence against wall-clock time); each snapshot's ``extra`` holds its ``seconds``
+
+    Returns
+    -------
+    last : dict name -> float, the last step's logged values
+    start : the step the loop resumed from (0: from scratch)
+    end : the last step run (``n_steps``, or earlier when the wall-clock budget ran out)
+    """
+    log_csv = Path(log_csv)
+    start, saved = 0, {}
+    resume = Path(resume_path) if resume_path else None
+    if resume is not None and resume.exists():
+        start, saved = resume_from(resume, model, optimizer, generator, train_config,
+                                   expected_extra=checkpoint_extra)
+    # the whole log so far, carried by each rolling checkpoint (older checkpoints: the file's rows)
+    rows = [list(r) for r in saved.get("rows", [])] or (log_rows_up_to(log_csv, start) if start else [])
+    elapsed = float(saved.get("elapsed", 0.0))
+    log_csv.parent.mkdir(parents=True, exist_ok=True)
+    with open(log_csv, "w", newline="") as fh:
+        csv.writer(fh).writerows([["step", "seconds", *columns], *rows])
+
+    logger.info("%s: steps %d..%d", desc, start + 1, train_config.n_steps)
+    model.train()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=train_config.n_steps, initial=start, desc=desc, unit="step", mininterval=2.0)
+    t0 = time.perf_counter() - elapsed  # seconds in the log count the whole training, across resumes
+    last: dict[str, float] = {}
+    step = start
+    next_snapshot = snapshot_seconds + elapsed if snapshot_seconds else float("inf")
+    with open(log_csv, "a", newline="") as fh:
+        writer = csv.writer(fh)
+        for step in range(start + 1, train_config.n_steps + 1):
+            out = step_loss(step)
+            optimizer.zero_grad(set_to_none=True)
+            out[objective].backward()
+            optimizer.step()
+            last = {k: float(out[k].detach()) for k in columns if k in out}
+            if not np.isfinite(last[objective]):
+                raise FloatingPointError(f"{desc} diverged at step {step}: loss {last}")
+            rows.append([str(step), f"{time.perf_counter() - t0:.3f}",
+                         *(f"{last[k]:.6g}" if k in last else "" for k in columns)])
+            writer.writerow(rows[-1])
+            if step % 10 == 0:
+                fh.flush()  # the log is readable while training runs
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix({k: f"{v:.3g}" for k, v in last.items()}, refresh=False)
+            if resume is not None and (step % train_config.checkpoint_every == 0 or step == train_config.n_steps):
+                fh.flush()
+                save_checkpoint(resume, model, optimizer, step, train_config, generator, extra=checkpoint_extra,
+                                training_log={"rows": rows, "elapsed": time.perf_counter() - t0})
+            now = time.perf_counter() - t0
+            by_steps = snapshot_every and step % snapshot_every == 0
+            by_time = snapshot_seconds and now >= next_snapshot
+            if snapshot_dir is not None and (by_steps or by_time):
+                save_checkpoint(Path(snapshot_dir) / f"step_{step:06d}.pt", model, None, step, train_config,
+                                extra={"seconds": now})
+                while snapshot_seconds and next_snapshot <= now:
+                    next_snapshot += snapshot_seconds
+            if train_config.max_seconds is not None and time.perf_counter() - t0 >= train_config.max_seconds:
+                logger.info("%s: wall-clock budget of %.0f s reached at step %d", desc, train_config.max_seconds,
+                            step)
+                break
+    if bar is not None:
+        bar.close()
+    return last, start, step
+
+
+def train(cache_paths: Sequence[str | os.PathLike], model_out: str | os.PathLike, log_csv: str | os.PathLike,
+          model_config: SurfmnetConfig, train_config: TrainConfig, resume_path: str | os.PathLike | None = None,
+          progress: bool = True, snapshot_dir: str | os.PathLike | None = None,
+          snapshot_every: int = 0, snapshot_seconds: float = 0.0) -> dict[str, Any]:
+    """Train SURFMNet without ground truth and write the final checkpoint.
+
+    Parameters
+    ----------
+    cache_paths : per-shape caches to optimise on (at least two)
+    model_out : final checkpoint
+    log_csv : one row per step: step, seconds, total, each enabled raw term, each weighted term and,
+        every ``train_config.grad_norm_every`` steps, each weighted term's gradient norm
+    resume_path : rolling checkpoint; if present and compatible, training resumes from it
+    snapshot_dir, snapshot_every, snapshot_seconds : also keep ``snapshot_dir/step_<n>.pt`` every
+        ``snapshot_every`` steps (the loss/error correlation study) or every ``snapshot_seconds`` of
+        training (the training study's convergence curves)
+
+    Returns
+    -------
+    dict with ``seconds``, ``seconds_per_step``, ``final`` (last terms), ``device``.
+    """
+    model, shapes, optimizer, generator, device = setup_training(cache_paths, model_config, train_config)
+    model.autocast_dtype = PRECISIONS[train_config.precision]
+    terms = [f"E{i + 1}" for i, on in enumerate(model.config.enabled) if on]
+    weighted = [f"{t}_weighted" for t in terms]
+    grad_columns = [f"grad_{t}" for t in terms] if train_config.grad_norm_every else []
+    logger.info("training on %d shapes, %s, device %s, %s", len(shapes), train_config.preset, device,
+                train_config.precision)
+
+    def step_loss(step: int) -> dict[str, torch.Tensor]:
+        batch = sample_batch(shapes, train_config.batch_size, train_config.n_samples, generator)
+        out = model.loss(batch, generator=generator)
+        if train_config.grad_norm_every and (step % train_config.grad_norm_every == 0 or step == 1):
+            out.update(term_gradient_norms(model.net, out, terms))
+        return out
+
+    t0 = time.perf_counter()
+    last, start, end = run_steps(step_loss, model, optimizer, generator, train_config, log_csv,
+                                 ["total", *terms, *weighted, *grad_columns], "total", resume_path=resume_path,
+                                 progress=progress, desc="train", snapshot_dir=snapshot_dir,
+                                 snapshot_every=snapshot_every, snapshot_seconds=snapshot_seconds)
+    seconds = time.perf_counter() - t0
+    done = end - start
+    info = {"seconds": seconds, "seconds_per_step": seconds / max(done, 1), "steps": end, "final": last,
+            "device": str(device), "device_name": describe_device(device), "precision": train_config.precision,
+            "n_shapes": len(shapes), "shapes": [s.name for s in shapes],
+            "preprocess": shapes[0].params, "descriptor": train_config.descriptor}
+    save_checkpoint(model_out, model, None, end, train_config, extra=info)
+    logger.info("trained %d steps in %.1fs (%.3fs/step), final %s", done, seconds, info["seconds_per_step"], last)
+    return info
+
+
+def term_gradient_norms(net: torch.nn.Module, out: dict[str, torch.Tensor],
+                        terms: Sequence[str]) -> dict[str, torch.Tensor]:
+    """``grad_<Ei>``: the L2 norm of d(w_i E_i)/d(network parameters), for each weighted term.
+
+    Tells which term steers the descriptors; costs one extra backward pass per term.
+    """
+    params = [p for p in net.parameters() if p.requires_grad]
+    norms = {}
+    for term in terms:
+        grads = torch.autograd.grad(out[f"{term}_weighted"], params, retain_graph=True, allow_unused=True)
+        norms[f"grad_{term}"] = torch.sqrt(sum((g.double().square().sum() for g in grads if g is not None),
+                                               torch.zeros((), dtype=torch.float64)))
+    return norms

@@ -1,0 +1,2 @@
+"""Descriptor networks: the SURFMNet residual MLP.
+"""

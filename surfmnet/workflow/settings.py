@@ -1,0 +1,83 @@
+"""Checks of the workflow configuration beyond its schema, and the one place basis sizes are resolved.
+
+The schema (``workflow/schemas/config.schema.yaml``) owns the keys, their types and defaults;
+this module checks what a schema cannot (names that refer to other keys, method names, basis
+sizes against what preprocessing stores) and says which key is wrong. Torch-free.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from surfmnet.errors import ConfigError
+from surfmnet.methods.names import method_grammar, parse_method
+
+
+def named_preset(config: Mapping[str, Any], name: str, key: str) -> dict[str, Any]:
+    """The preset ``name`` (as given by config key ``key``), with its name added."""
+    if name not in config["presets"]:
+        raise ConfigError(f"{key}: {name!r} is not one of the presets {sorted(config['presets'])}")
+    return dict(config["presets"][name], name=name)
+
+
+def basis_sizes(config: Mapping[str, Any], preset: Mapping[str, Any], stored: int,
+                dataset: str | None = None, studies: bool = False) -> dict[str, int]:
+    """Every basis size a dataset's run uses, resolved in one place.
+
+    Parameters
+    ----------
+    config : the validated workflow config
+    preset : the training preset of the dataset (``presets.<name>``, with ``name``)
+    stored : eigenpairs preprocessing stores for the dataset (``preprocess.k_eig``, or the
+        dataset's ``preprocess`` override)
+    studies : also resolve (and check) the K-sensitivity study's largest K
+
+    Returns
+    -------
+    dict with ``stored``; ``model`` (the network's K: ``presets.<name>.k_eig``, else
+    ``model.k_eig``); ``fmap`` (Fmap Basic / Fmap Ours Opt: ``evaluate.fmap_k``, else the
+    model's K); ``zoomout`` (ZoomOut's final K: ``evaluate.zoomout.k_final`` clamped to what is
+    stored); with ``studies``, ``studies`` (the largest of ``studies.k_values``).
+
+    Raises
+    ------
+    ConfigError
+        When a basis needs more eigenpairs than are stored, naming both keys.
+    """
+    where = f"datasets.{dataset}.preprocess.k_eig or preprocess.k_eig" if dataset else "preprocess.k_eig"
+    model_key = f"presets.{preset.get('name')}.k_eig" if "k_eig" in preset else "model.k_eig"
+    sizes = {"stored": int(stored), "model": int(preset.get("k_eig", config["model"]["k_eig"]))}
+    fmap_k = config["evaluate"].get("fmap_k")
+    sizes["fmap"] = int(fmap_k) if fmap_k else sizes["model"]
+    sizes["zoomout"] = min(int(config["evaluate"]["zoomout"]["k_final"]), sizes["stored"])
+    checks = [("model", model_key), ("fmap", "evaluate.fmap_k")]
+    if studies:
+        sizes["studies"] = max(config["studies"]["k_values"], default=sizes["model"])
+        checks.append(("studies", "studies.k_values"))
+    for name, key in checks:
+        if sizes[name] > sizes["stored"]:
+            raise ConfigError(f"{key} = {sizes[name]} needs more eigenpairs than the {sizes['stored']} "
+                              f"preprocessing stores for {dataset or 'the dataset'} ({where}); raise {where}")
+    return sizes
+
+
+def check_methods(methods: list[str], key: str) -> None:
+    """Every entry of ``methods`` (config key ``key``) is a method name."""
+    for i, method in enumerate(methods):
+        try:
+            parse_method(method)
+        except ValueError:
+            raise ConfigError(f"{key}[{i}]: {method!r} is not a method; expected {method_grammar()}") from None
+
+
+def check_config(config: Mapping[str, Any]) -> None:
+    """What the schema cannot check: references between keys and method names."""
+    named_preset(config, config["train"]["preset"], "train.preset")
+    if config["studies"].get("preset"):
+        named_preset(config, config["studies"]["preset"], "studies.preset")
+    for name, entry in config.get("datasets", {}).items():
+        if entry.get("preset"):
+            named_preset(config, entry["preset"], f"datasets.{name}.preset")
+    check_methods(config["evaluate"]["methods"], "evaluate.methods")
+    check_methods(config["studies"]["texture"]["methods"], "studies.texture.methods")

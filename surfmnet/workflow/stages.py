@@ -1,0 +1,165 @@
+"""Per-shape preprocessing stages, one function per workflow rule (I/O at the edges).
+
+Details: ``docs/design/workflow_stages.md``.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from surfmnet.cache import FORMAT_VERSION, file_sha256, read_h5, write_h5
+from surfmnet.errors import InputError
+from surfmnet.geometry.mesh import load_mesh, normalise, read_vts, remap_corres, surface_area
+
+logger = logging.getLogger(__name__)
+
+
+def prepare_mesh(mesh_path: str | os.PathLike, out_path: str | os.PathLike, *, dataset: str, shape: str,
+                 ground_truth: str = "none", gt_path: str | os.PathLike | None = None,
+                 remesh_target: int | None = None, laplacian: str = "cotan", seed: int = 0) -> dict[str, Any]:
+    """Load, validate, optionally remesh, and normalise one shape; carry its ground truth.
+
+    The ground truth ``corres`` (N,) holds, for template point i, the 0-based vertex of
+    this shape. ``vts``: read from ``gt_path``; ``identity``: vertex i is point i.
+    """
+    t0 = time.perf_counter()
+    mesh = load_mesh(mesh_path, allow_nonmanifold=(laplacian == "robust"))
+    verts, faces = mesh.verts, mesh.faces
+    corres = None
+    if ground_truth == "vts" and gt_path is not None:
+        corres = read_vts(gt_path, n_verts=mesh.n_file_vertices)
+        corres = remap_corres(corres, mesh.kept_vertices, mesh.n_file_vertices, gt_path)
+    elif ground_truth == "identity":
+        corres = remap_corres(np.arange(mesh.n_file_vertices), mesh.kept_vertices, mesh.n_file_vertices, mesh_path)
+    area = surface_area(verts, faces)
+    info: dict[str, Any] = {"n_file_vertices": mesh.n_file_vertices}
+    if remesh_target:
+        from surfmnet.geometry.remesh import carry_correspondence, remesh
+
+        new_verts, new_faces = remesh(verts, faces, int(remesh_target), seed=seed)
+        if corres is not None:
+            corres = carry_correspondence(verts, faces, corres, new_verts, new_faces)
+        logger.info("%s: remeshed %d -> %d vertices", shape, len(verts), len(new_verts))
+        verts, faces = new_verts, new_faces
+    verts, centre, scale = normalise(verts, faces)
+    datasets: dict[str, np.ndarray] = {"verts": verts, "faces": faces.astype(np.int32)}
+    if corres is not None:
+        datasets["corres"] = corres.astype(np.int64)
+    attrs = {
+        "format_version": FORMAT_VERSION, "dataset": dataset, "shape": shape,
+        "source_file": str(mesh_path), "source_sha256": file_sha256(mesh_path),
+        "area": area, "scale": scale, "centre": centre.tolist(),
+        "params": {"ground_truth": ground_truth, "remesh_target": remesh_target, "laplacian": laplacian, "seed": seed},
+        **info,
+    }
+    if gt_path is not None and corres is not None:
+        attrs["gt_sha256"] = file_sha256(gt_path)
+    write_h5(out_path, datasets, attrs, keep_float64=["verts"])
+    seconds = time.perf_counter() - t0
+    logger.info("%s: %d vertices, %d faces, area %.4g, %s ground truth (%.2fs)", shape, len(verts), len(faces),
+                area, "no" if corres is None else f"{len(corres)}-point", seconds)
+    return {"n_vertices": len(verts), "seconds": seconds}
+
+
+def compute_spectral(mesh_h5: str | os.PathLike, out_path: str | os.PathLike, *, k: int,
+                     laplacian: str = "cotan") -> dict[str, Any]:
+    """Laplace–Beltrami operator and its first ``k`` eigenpairs, computed in float64."""
+    from surfmnet.geometry.spectral import eigenbasis
+    from surfmnet.geometry.spectral import laplacian as build_laplacian
+
+    t0 = time.perf_counter()
+    data, attrs = read_h5(mesh_h5, ["verts", "faces"])
+    L, mass = build_laplacian(data["verts"], data["faces"].astype(np.int64), kind=laplacian)
+    if len(data["verts"]) <= k + 1:
+        raise InputError(attrs.get("source_file", mesh_h5),
+                         f"mesh has {len(data['verts'])} vertices, too few for k={k} eigenpairs")
+    evals, evecs = eigenbasis(L, mass, k)
+    write_h5(out_path, {"mass": mass, "evals": evals, "evecs": evecs},
+             {"format_version": FORMAT_VERSION, "params": {"k": k, "laplacian": laplacian}},
+             keep_float64=["mass", "evals", "evecs"])
+    seconds = time.perf_counter() - t0
+    logger.info("%s: %d eigenpairs, lambda_1=%.4g, lambda_K=%.4g (%.2fs)", attrs.get("shape"), k, evals[1], evals[-1], seconds)
+    return {"seconds": seconds}
+
+
+def build_cache(mesh_h5: str | os.PathLike, spectral_h5: str | os.PathLike, out_path: str | os.PathLike, *,
+                shot_radius: float = 0.05, shot_bins: int = 11, wks_energies: int = 100, hks_times: int = 16) -> dict[str, Any]:
+    """Descriptors (SHOT on area-weighted vertex normals, WKS, HKS) and the final per-shape cache."""
+    from surfmnet.geometry.descriptors import hks, shot, vertex_normals, wks
+
+    t0 = time.perf_counter()
+    mesh, mesh_attrs = read_h5(mesh_h5)
+    spec, spec_attrs = read_h5(spectral_h5, ["mass", "evals", "evecs"])
+    verts, faces = mesh["verts"], mesh["faces"].astype(np.int64)
+    timings = {}
+    t = time.perf_counter()
+    normals = vertex_normals(verts, faces)
+    shot_desc = shot(verts, faces, radius=shot_radius, normals=normals, n_bins=shot_bins)
+    timings["shot"] = time.perf_counter() - t
+    t = time.perf_counter()
+    wks_desc = wks(spec["evals"], spec["evecs"], n_energies=wks_energies)
+    hks_desc = hks(spec["evals"], spec["evecs"], n_times=hks_times)
+    timings["wks_hks"] = time.perf_counter() - t
+    datasets = {"verts": verts, "faces": mesh["faces"], "mass": spec["mass"], "evals": spec["evals"],
+                "evecs": spec["evecs"], "normals": normals, "shot": shot_desc, "wks": wks_desc, "hks": hks_desc}
+    if "corres" in mesh:
+        datasets["corres"] = mesh["corres"]
+    params = {**mesh_attrs.get("params", {}), **spec_attrs.get("params", {}),
+              "shot_radius": shot_radius, "shot_bins": shot_bins, "wks_energies": wks_energies, "hks_times": hks_times}
+    attrs = {k: v for k, v in mesh_attrs.items() if k != "params"}
+    attrs.update({"format_version": FORMAT_VERSION, "params": params})
+    write_h5(out_path, datasets, attrs)
+    seconds = time.perf_counter() - t0
+    logger.info("%s: SHOT %.2fs, WKS+HKS %.2fs, cache written (%.2fs)", mesh_attrs.get("shape"), timings["shot"],
+                timings["wks_hks"], seconds)
+    return {"seconds": seconds, **timings}
+
+
+def compute_geodesics(mesh_h5: str | os.PathLike, out_path: str | os.PathLike, *, method: str = "heat") -> dict[str, Any]:
+    """All-pairs geodesic distances on the normalised mesh (units of sqrt(area) = 1), float32."""
+    from surfmnet.geometry.geodesics import geodesic_distances
+
+    t0 = time.perf_counter()
+    data, attrs = read_h5(mesh_h5, ["verts", "faces"])
+    dist = geodesic_distances(data["verts"], data["faces"].astype(np.int64), method=method, progress=True)
+    write_h5(out_path, {"dist": dist}, {"format_version": FORMAT_VERSION, "shape": attrs.get("shape"),
+                                        "params": {"method": method}})
+    seconds = time.perf_counter() - t0
+    logger.info("%s: %dx%d geodesic matrix (%s, %.1fs)", attrs.get("shape"), *dist.shape, method, seconds)
+    return {"seconds": seconds}
+
+
+def generate_synthetic_shape(out_dir: str | os.PathLike, index: int, *, n_vertices: int, seed: int) -> None:
+    """Write one shape of the project's synthetic dataset (``off/`` + ``corres/``)."""
+    from surfmnet.geometry.synthetic import make_shape, write_shape
+
+    verts, faces, corres = make_shape(index, n_vertices=n_vertices, seed=seed)
+    write_shape(Path(out_dir), f"shape_{index:03d}", verts, faces, corres)
+
+
+def preprocess_in_memory(mesh_path: str | os.PathLike, *, k: int, laplacian: str = "cotan", shot_radius: float = 0.05,
+                         shot_bins: int = 11, wks_energies: int = 100, hks_times: int = 16) -> dict[str, np.ndarray]:
+    """All preprocessing of one mesh file without writing files (for ``surfmnet match``).
+
+    Returns verts, faces, mass, evals, evecs, shot, wks, hks as float64/int64 arrays.
+    """
+    from surfmnet.geometry.descriptors import hks, shot, vertex_normals, wks
+    from surfmnet.geometry.spectral import eigenbasis
+    from surfmnet.geometry.spectral import laplacian as build_laplacian
+
+    mesh = load_mesh(mesh_path, allow_nonmanifold=(laplacian == "robust"))
+    verts, _, _ = normalise(mesh.verts, mesh.faces)
+    if len(verts) <= k + 1:
+        raise InputError(mesh_path, f"mesh has {len(verts)} vertices, too few for k={k} eigenpairs")
+    L, mass = build_laplacian(verts, mesh.faces, kind=laplacian)
+    evals, evecs = eigenbasis(L, mass, k)
+    normals = vertex_normals(verts, mesh.faces)
+    return {"verts": verts, "faces": mesh.faces, "mass": mass, "evals": evals, "evecs": evecs,
+            "shot": shot(verts, mesh.faces, radius=shot_radius, normals=normals, n_bins=shot_bins),
+            "wks": wks(evals, evecs, n_energies=wks_energies), "hks": hks(evals, evecs, n_times=hks_times)}

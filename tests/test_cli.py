@@ -1,0 +1,38 @@
+"""Tests of surfmnet.cli: `surfmnet match` on a user's pair, and its errors."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+from helpers import quick_config
+
+from surfmnet.methods.surfmnet import SurfmnetConfig
+from surfmnet.methods.training import train
+
+N_SHAPES, TEST = 6, ("shape_004", "shape_005")
+
+MODEL = dict(k_eig=30, n_samples=300)
+
+
+
+
+
+def test_cli_match(dataset, tmp_path):
+    root, caches, geodesics = dataset
+    train([caches["shape_000"], caches["shape_001"]], tmp_path / "m.pt", tmp_path / "l.csv",
+          SurfmnetConfig(**MODEL), quick_config(n_steps=3), progress=False)
+    src, tgt = root / "data" / "off" / "shape_004.off", root / "data" / "off" / "shape_005.off"
+    out = tmp_path / "map.txt"
+    proc = subprocess.run([sys.executable, "-m", "surfmnet.cli", "match", str(src), str(tgt), "--model",
+                           str(tmp_path / "m.pt"), "-o", str(out), "--icp", "3"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    p2p = np.loadtxt(out, dtype=np.int64)
+    n_src = int(src.read_text().split("\n")[1].split()[0])
+    n_tgt = int(tgt.read_text().split("\n")[1].split()[0])
+    assert len(p2p) == n_src and 0 <= p2p.min() and p2p.max() < n_tgt
+    bad = subprocess.run([sys.executable, "-m", "surfmnet.cli", "match", str(src), str(tmp_path / "nope.off"),
+                          "--model", str(tmp_path / "m.pt"), "-o", str(out)], capture_output=True, text=True)
+    assert bad.returncode == 1 and "nope.off: file does not exist" in bad.stderr and "Traceback" not in bad.stderr
+

@@ -1,0 +1,48 @@
+"""Tests of surfmnet.fmap.convert: nearest neighbours, p2p <-> functional maps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse
+import torch
+from scipy.spatial import cKDTree
+
+from surfmnet.fmap.convert import fmap_from_p2p, knn_query, p2p_from_fmap
+
+torch.set_num_threads(1)
+
+
+
+
+@pytest.mark.parametrize("d", [3, 25])
+def test_knn_query_matches_kdtree(d):
+    rng = np.random.default_rng(1)
+    data, query = rng.standard_normal((500, d)), rng.standard_normal((300, d))
+    ref = cKDTree(data).query(query)[1]
+    for batch in (None, 7):
+        idx = knn_query(data, query, batch=batch)
+        assert idx.dtype == np.int64 and idx.shape == (300,)
+        np.testing.assert_array_equal(idx, ref)
+    with pytest.raises(ValueError):
+        knn_query(data, query[:, :-1])
+
+
+def test_p2p_from_fmap_recovers_permutation(pair):
+    C = np.diag(pair["signs"])
+    p2p = p2p_from_fmap(C, pair["evecs_1"], pair["evecs_2"])
+    np.testing.assert_array_equal(p2p, pair["perm"])
+    # also on a truncated basis (first 20 columns of 40-column evecs)
+    np.testing.assert_array_equal(p2p_from_fmap(C[:20, :20], pair["evecs_1"], pair["evecs_2"]), pair["perm"])
+    with pytest.raises(ValueError):
+        p2p_from_fmap(np.eye(50), pair["evecs_1"], pair["evecs_2"])
+
+
+@pytest.mark.parametrize("mass", ["vector", "sparse", None])
+def test_fmap_from_p2p_of_permutation_is_sign_diagonal(pair, mass):
+    m2 = {"vector": pair["mass_2"], "sparse": scipy.sparse.diags(pair["mass_2"]), None: None}[mass]
+    C = fmap_from_p2p(pair["perm"], pair["evecs_1"], pair["evecs_2"], m2)
+    np.testing.assert_allclose(C, np.diag(pair["signs"]), atol=1e-8)
+    with pytest.raises(ValueError):
+        fmap_from_p2p(pair["perm"][:-1], pair["evecs_1"], pair["evecs_2"])
+

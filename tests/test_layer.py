@@ -1,0 +1,126 @@
+"""Tests of surfmnet.fmap.layer: projection, the least-squares map, vertex sampling."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from helpers import torch_pair
+
+from surfmnet.fmap.layer import project, solve_fmap, subsample_vertices
+
+torch.set_num_threads(1)
+
+
+
+
+def test_project_matches_dense_pseudoinverse(perm_pair):
+    t = torch_pair(perm_pair)
+    A = project(t["evecs_1"], t["mass_1"], t["feats_1"])[0].numpy()
+    ref = perm_pair["evecs_1"].T @ np.diag(perm_pair["mass_1"]) @ perm_pair["feats_1"]
+    np.testing.assert_allclose(A, ref, rtol=1e-10, atol=1e-12)
+    # mass-orthonormal basis => Phi^+ Phi = I
+    P = perm_pair["evecs_1"]
+    np.testing.assert_allclose(P.T @ (perm_pair["mass_1"][:, None] * P), np.eye(P.shape[1]), atol=1e-8)
+
+
+@pytest.mark.parametrize("eps", [0.0, 1e-3])
+def test_solve_fmap_gradcheck(eps):
+    g = torch.Generator().manual_seed(0)
+    A_1 = torch.randn(2, 4, 7, generator=g, dtype=torch.float64, requires_grad=True)
+    A_2 = torch.randn(2, 3, 7, generator=g, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda a, b: solve_fmap(a, b, eps), (A_1, A_2))
+
+
+def test_solve_fmap_matches_normal_equations():
+    g = torch.Generator().manual_seed(1)
+    A_1 = torch.randn(3, 5, 12, generator=g, dtype=torch.float64)
+    A_2 = torch.randn(3, 6, 12, generator=g, dtype=torch.float64)
+    eps = 1e-2
+    C = solve_fmap(A_1, A_2, eps)
+    assert C.shape == (3, 6, 5)
+    lam = eps * A_1.square().sum((1, 2)) / 5
+    G = A_1 @ A_1.transpose(1, 2) + lam[:, None, None] * torch.eye(5, dtype=torch.float64)
+    ref = torch.linalg.solve(G, A_1 @ A_2.transpose(1, 2)).transpose(1, 2)  # ridge normal equations
+    torch.testing.assert_close(C, ref, rtol=1e-10, atol=1e-12)
+
+
+def test_solve_fmap_recovers_known_map():
+    g = torch.Generator().manual_seed(2)
+    A_1 = torch.randn(4, 20, 60, generator=g, dtype=torch.float64)
+    C_true = torch.randn(4, 15, 20, generator=g, dtype=torch.float64)
+    A_2 = C_true @ A_1
+    assert (solve_fmap(A_1, A_2, eps=0.0) - C_true).abs().max() < 1e-8
+    assert (solve_fmap(A_1, A_2, eps=1e-14) - C_true).abs().max() < 1e-8
+    # the default ridge biases a well-conditioned problem only by O(eps)
+    assert (solve_fmap(A_1, A_2) - C_true).abs().max() < 1e-4
+    C32 = solve_fmap(A_1.float(), A_2.float())
+    assert (C32.double() - C_true).abs().max() < 1e-3
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_solve_fmap_ill_conditioned_no_nan(dtype):
+    g = torch.Generator().manual_seed(3)
+    K, D = 12, 30
+    U, _ = torch.linalg.qr(torch.randn(K, K, generator=g, dtype=torch.float64))
+    W, _ = torch.linalg.qr(torch.randn(D, K, generator=g, dtype=torch.float64))
+    s = torch.logspace(0, -16, K, dtype=torch.float64)
+    s[-3:] = 0.0  # exactly rank deficient as well
+    A_1 = (U @ torch.diag(s) @ W.T)[None].to(dtype).requires_grad_(True)
+    A_2 = torch.randn(1, K, D, generator=g, dtype=torch.float64).to(dtype)
+    C = solve_fmap(A_1, A_2)
+    assert torch.isfinite(C).all()
+    C.square().sum().backward()
+    assert torch.isfinite(A_1.grad).all()
+    # equals the float64 ridge solution (normal equations in float64 as reference) ...
+    a1, a2 = A_1.detach().double()[0].numpy(), A_2.double()[0].numpy()
+    lam = 1e-6 * np.sum(a1**2) / K
+    ref = np.linalg.solve(a1 @ a1.T + lam * np.eye(K), a1 @ a2.T).T
+    c = C.detach().double()[0].numpy()
+    tol = 1e-2 if dtype == torch.float32 else 1e-8
+    assert np.linalg.norm(c - ref) <= tol * np.linalg.norm(ref)
+    # ... and fits as well as the truncated-SVD solution on the well-conditioned directions
+    u, sv, vt = np.linalg.svd(a1, full_matrices=False)
+    keep = sv > 1e-2
+    trunc = a2 @ vt[keep].T @ np.diag(1 / sv[keep]) @ u[:, keep].T
+    r = np.linalg.norm(c @ a1 - a2)
+    r_trunc = np.linalg.norm(trunc @ a1 - a2)
+    assert r <= np.sqrt(r_trunc**2 + lam * np.sum(trunc**2)) * (1 + tol)
+    # all-zero descriptors: zero map, not NaN
+    Z = solve_fmap(torch.zeros(1, K, D, dtype=dtype), A_2)
+    assert torch.isfinite(Z).all() and Z.abs().max() == 0
+
+
+def test_solve_fmap_shape_errors():
+    with pytest.raises(ValueError):
+        solve_fmap(torch.randn(1, 4, 5), torch.randn(1, 4, 6))
+    with pytest.raises(ValueError):
+        solve_fmap(torch.randn(4, 5), torch.randn(4, 5))
+    with pytest.raises(ValueError):
+        solve_fmap(torch.randn(1, 6, 5), torch.randn(1, 6, 5), eps=0.0)  # D < K without ridge
+
+
+def test_permutation_gives_sign_diagonal_map(perm_pair):
+    t = torch_pair(perm_pair)
+    A_1 = project(t["evecs_1"], t["mass_1"], t["feats_1"])
+    A_2 = project(t["evecs_2"], t["mass_2"], t["feats_2"])
+    S = torch.diag(torch.as_tensor(perm_pair["signs"]))
+    torch.testing.assert_close(solve_fmap(A_1, A_2, 0.0)[0], S, atol=1e-8, rtol=0)
+    torch.testing.assert_close(solve_fmap(A_2, A_1, 0.0)[0], S, atol=1e-8, rtol=0)
+
+
+def test_subsample_vertices_mass_rescaling(perm_pair):
+    t = torch_pair(perm_pair)
+    g = torch.Generator().manual_seed(7)
+    P, m, F = (x.expand(64, *x.shape[1:]) for x in (t["evecs_1"][..., :6], t["mass_1"], t["feats_1"]))
+    Ps, ms, Fs = subsample_vertices(300, P, m, F, g)
+    assert Ps.shape == (64, 300, 6) and ms.shape == (64, 300) and Fs.shape == (64, 300, 48)
+    # each item: distinct vertices, consistent rows across the three tensors
+    row = (P[0][:, None, :] - Ps[0][None]).abs().sum(-1).argmin(0)
+    assert len(set(row.tolist())) == 300
+    torch.testing.assert_close(Fs[0], F[0][row])
+    # unbiased: E[Phi_s^T diag(mass_s) Phi_s] = I
+    G = (Ps * ms[..., None]).transpose(1, 2) @ Ps  # (64, 6, 6)
+    assert (G.mean(0) - torch.eye(6, dtype=G.dtype)).abs().max() < 0.1
+    assert (G[0] - torch.eye(6, dtype=G.dtype)).abs().max() < 0.5
+

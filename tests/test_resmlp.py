@@ -1,0 +1,57 @@
+"""Tests of surfmnet.networks.resmlp: equivariance, block structure, identity start."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from helpers import torch_pair
+
+from surfmnet.fmap.layer import project, solve_fmap
+from surfmnet.methods.surfmnet import SurfmnetConfig
+from surfmnet.networks.resmlp import DescriptorNet, ResidualBlock
+
+torch.set_num_threads(1)
+
+
+
+
+@pytest.mark.parametrize("activation", ["elu", "relu_bn"])
+@pytest.mark.parametrize("train", [True, False])
+def test_descriptor_net_vertex_order_equivariant(activation, train):
+    torch.manual_seed(0)
+    cfg = SurfmnetConfig(in_dim=16, n_blocks=3, activation=activation)
+    net = DescriptorNet(cfg).double().train(train)
+    x = torch.randn(2, 50, 16, dtype=torch.float64)
+    perm = torch.randperm(50)
+    y = net(x)
+    assert y.shape == x.shape and torch.isfinite(y).all()
+    torch.testing.assert_close(net(x[:, perm]), y[:, perm], rtol=1e-10, atol=1e-12)
+    with pytest.raises(ValueError):
+        net(torch.randn(2, 50, 15, dtype=torch.float64))
+
+
+def test_residual_block_structure():
+    blk = ResidualBlock(8, "relu_bn")
+    assert isinstance(blk.act, torch.nn.ReLU) and len(list(blk.norm1.parameters())) == 2
+    blk = ResidualBlock(8, "elu")
+    assert isinstance(blk.act, torch.nn.ELU) and isinstance(blk.norm1, torch.nn.Identity)
+    with pytest.raises(ValueError):
+        ResidualBlock(8, "tanh")
+
+
+@pytest.mark.parametrize("activation", ["elu", "relu_bn"])
+def test_identity_init_reproduces_the_raw_descriptors_map_and_still_learns(perm_pair, activation):
+    torch.manual_seed(0)
+    t = torch_pair(perm_pair, torch.float32)
+    feats = [t["feats_1"].abs(), t["feats_2"].abs()]  # SHOT-like: non-negative
+    net = DescriptorNet(SurfmnetConfig(in_dim=48, n_blocks=3, activation=activation, zero_init=True))
+    out = net(feats[0])
+    assert torch.equal(out, feats[0])  # exactly the input
+    C_raw = solve_fmap(project(t["evecs_1"], t["mass_1"], feats[0]), project(t["evecs_2"], t["mass_2"], feats[1]))
+    C_net = solve_fmap(project(t["evecs_1"], t["mass_1"], out), project(t["evecs_2"], t["mass_2"], net(feats[1])))
+    assert torch.equal(C_net, C_raw)
+    # the zero branch still gets gradients (it is not a dead start)
+    net(feats[0]).square().sum().backward()
+    grads = [p.grad for name, p in net.named_parameters() if p.grad is not None and p.grad.abs().sum() > 0]
+    assert grads, "no parameter receives a gradient"
+

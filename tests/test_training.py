@@ -1,0 +1,126 @@
+"""Training on the synthetic dataset: the loss and the geodesic error go down, runs are
+reproducible, interrupted training resumes exactly."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from helpers import quick_config
+
+from surfmnet.errors import InputError
+from surfmnet.evaluation.evaluate import evaluate_method
+from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
+from surfmnet.methods.training import load_model, save_checkpoint, train
+
+N_SHAPES, TEST = 6, ("shape_004", "shape_005")
+
+MODEL = dict(k_eig=30, n_samples=300)
+
+
+
+
+
+
+
+def test_training_lowers_loss_and_geodesic_error(dataset, tmp_path):
+    root, caches, geodesics = dataset
+    train_paths = [caches[f"shape_{i:03d}"] for i in range(4)]
+    info = train(train_paths, tmp_path / "m.pt", tmp_path / "log.csv", SurfmnetConfig(**MODEL),
+                 quick_config(n_steps=60), progress=False)
+    log = np.genfromtxt(tmp_path / "log.csv", delimiter=",", names=True)
+    assert len(log) == 60 and set(log.dtype.names) >= {"E1", "E2", "E3", "E4", "total"}
+    assert log["total"][-10:].mean() < 0.7 * log["total"][:5].mean()
+    assert info["device"] == "cpu"
+
+    untrained = SURFMNet(SurfmnetConfig(**MODEL))
+    save_checkpoint(tmp_path / "untrained.pt", untrained, None, 0, quick_config())
+    test_caches = {n: caches[n] for n in TEST}
+    errors = {}
+    for tag in ("untrained", "m"):
+        evaluate_method("surfmnet_sub", tmp_path / f"{tag}.pt", test_caches, geodesics, [TEST],
+                        tmp_path / f"eval_{tag}", progress=False)
+        errors[tag] = np.load(tmp_path / f"eval_{tag}" / "errors.npz")["errors"].mean()
+    assert errors["m"] < 0.8 * errors["untrained"], errors
+
+
+def test_same_seed_gives_identical_maps_and_interrupted_training_resumes_exactly(dataset, tmp_path, monkeypatch):
+    root, caches, geodesics = dataset
+    paths = [caches[f"shape_{i:03d}"] for i in range(4)]
+    cfg = SurfmnetConfig(**MODEL)
+    train(paths, tmp_path / "a.pt", tmp_path / "a.csv", cfg, quick_config(n_steps=25), progress=False)
+
+    import surfmnet.methods.training as train_module
+
+    real = train_module.sample_batch
+    calls = {"n": 0}
+
+    def interrupted(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 17:
+            raise KeyboardInterrupt  # like Ctrl-C in the middle of step 17
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(train_module, "sample_batch", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train(paths, tmp_path / "b.pt", tmp_path / "b.csv", cfg, quick_config(n_steps=25),
+              resume_path=tmp_path / "resume.pt", progress=False)
+    assert not (tmp_path / "b.pt").exists() and (tmp_path / "resume.pt").exists()
+    (tmp_path / "b.csv").unlink()  # Snakemake deletes an interrupted job's outputs, the log among them
+    monkeypatch.setattr(train_module, "sample_batch", real)
+    train(paths, tmp_path / "b.pt", tmp_path / "b.csv", cfg, quick_config(n_steps=25),
+          resume_path=tmp_path / "resume.pt", progress=False)
+
+    model_a, _ = load_model(tmp_path / "a.pt")
+    model_b, _ = load_model(tmp_path / "b.pt")
+    for (name, pa), pb in zip(model_a.state_dict().items(), model_b.state_dict().values()):
+        assert torch.equal(pa, pb), name
+    log = np.genfromtxt(tmp_path / "b.csv", delimiter=",", names=True)
+    np.testing.assert_array_equal(log["step"], np.arange(1, 26))  # no step lost or logged twice
+    assert np.all(np.diff(log["seconds"]) >= 0)  # one clock across the interruption
+    log_a = np.genfromtxt(tmp_path / "a.csv", delimiter=",", names=True)
+    np.testing.assert_array_equal(log["total"], log_a["total"])
+
+    for tag in ("a", "b"):
+        evaluate_method("surfmnet_all", tmp_path / f"{tag}.pt", {n: caches[n] for n in TEST}, geodesics, [TEST],
+                        tmp_path / f"eval_{tag}", progress=False)
+    map_a = (tmp_path / "eval_a" / "maps" / f"{TEST[0]}__{TEST[1]}.txt").read_text()
+    assert map_a == (tmp_path / "eval_b" / "maps" / f"{TEST[0]}__{TEST[1]}.txt").read_text()
+
+
+def test_incompatible_inputs_are_named(dataset, tmp_path):
+    root, caches, geodesics = dataset
+    (tmp_path / "junk.pt").write_bytes(b"garbage")
+    with pytest.raises(InputError, match="junk.pt"):
+        load_model(tmp_path / "junk.pt")
+    with pytest.raises(InputError, match="does not exist"):
+        load_model(tmp_path / "missing.pt")
+    with pytest.raises(InputError, match="eigenfunctions but 60"):
+        train([caches["shape_000"], caches["shape_001"]], tmp_path / "m.pt", tmp_path / "l.csv",
+              SurfmnetConfig(k_eig=60), quick_config(n_steps=1), progress=False)
+
+
+def test_pair_loss_vanishes_on_a_shape_matched_to_itself(dataset, tmp_path):
+    from surfmnet.evaluation.studies import pair_losses
+
+    _, caches, _ = dataset
+    model = SURFMNet(SurfmnetConfig(**MODEL, in_dim=352))
+    save_checkpoint(tmp_path / "m.pt", model, None, 0, quick_config())
+    same, other = pair_losses(tmp_path / "m.pt", caches, [("shape_000", "shape_000"), ("shape_000", "shape_003")])
+    # identical descriptors on both sides: C_12 = C_21 = I up to the solver's ridge, so E1..E4 ~ 0
+    assert same < 1e-3 * other and other > 0
+
+
+def test_optimised_maps_use_their_own_basis_size(dataset, tmp_path):
+    import json
+
+    _, caches, geodesics = dataset
+    model = SURFMNet(SurfmnetConfig(**MODEL, in_dim=352))
+    save_checkpoint(tmp_path / "m.pt", model, None, 0, quick_config())
+    test_caches = {n: caches[n] for n in TEST}
+    for method, k, expected in [("surfmnet_sub", 20, 30), ("fmap_ours_opt_sub", 20, 20), ("fmap_basic", 25, 25)]:
+        out = tmp_path / method
+        evaluate_method(method, None if method == "fmap_basic" else tmp_path / "m.pt", test_caches, geodesics,
+                        [TEST], out, k_eig=k, fmap_basic_iters=3, progress=False)
+        assert json.loads((out / "timing.json").read_text())["k_eig"] == expected, method
+
