@@ -46,3 +46,15 @@ def test_fmap_from_p2p_of_permutation_is_sign_diagonal(pair, mass):
     with pytest.raises(ValueError):
         fmap_from_p2p(pair["perm"][:-1], pair["evecs_1"], pair["evecs_2"])
 
+
+
+def test_float32_nearest_neighbours_agree_with_exact_ones_but_on_near_ties():
+    rng = np.random.default_rng(2)
+    data, query = rng.standard_normal((2000, 30)), rng.standard_normal((500, 30))
+    exact = knn_query(data, query)
+    fast = knn_query(data, query, dtype=np.float32)
+    d2 = ((query[:, None, :] - data[None]) ** 2).sum(-1)
+    best = np.sort(d2, axis=1)[:, :2]
+    clear = best[:, 1] - best[:, 0] > 1e-4 * best[:, 0]  # not a near-tie
+    assert clear.mean() > 0.95
+    np.testing.assert_array_equal(fast[clear], exact[clear])

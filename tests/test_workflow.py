@@ -153,8 +153,14 @@ def test_preprocessing_then_full_run_on_synthetic_data(tmp_path):
     assert set(summary["methods"]) == set(small_config()["evaluate"]["methods"])
     for stats in summary["methods"].values():
         assert stats["n_pairs"] == 1 and 0 <= stats["mean"] <= stats["p95"] <= stats["max"]
-    for name in ("errors.csv", "curves.csv", "curves.png", "table.md", "runtime.md"):
+    for name in ("errors.csv", "curves.csv", "curves.png", "table.md", "runtime.md", "training_surfmnet_sub.png"):
         assert (out / name).is_file(), name
+    # the training log carries each weighted term and, every `grad_norm_every` steps, its gradient norm
+    log = (project / "results" / "models" / "synthetic" / "surfmnet_sub.csv").read_text().splitlines()
+    assert log[0].startswith("step,seconds,total,E1,E2,E3,E4,E1_weighted") and "grad_E4" in log[0]
+    assert log[1].split(",")[-1] != ""  # step 1 has its gradient norms
+    # the result folder links the maps, it does not copy them
+    assert (out / "maps" / "surfmnet_all").is_symlink()
     map_file = out / "maps" / "surfmnet_all" / "shape_003__shape_004.txt"
     p2p = np.loadtxt(map_file, dtype=np.int64)
     with h5py.File(project / "results" / "cache" / "synthetic" / "shape_003.h5") as fh:

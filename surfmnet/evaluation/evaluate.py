@@ -106,7 +106,7 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
                     out_dir: str | os.PathLike, icp_iters: int = 10, device: str = "auto",
                     descriptor: str = "shot", progress: bool = True, k_eig: int = 120,
                     zoomout_k: int | None = None, zoomout_step: int = 5, fmap_basic_iters: int = 50,
-                    seed: int = 0) -> dict[str, Any]:
+                    seed: int = 0, nn_precision: str = "float64") -> dict[str, Any]:
     """Maps (and errors where ground truth exists) of one method on the test pairs.
 
     Parameters
@@ -117,12 +117,17 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
         methods that solve for the map; the network's own maps use the checkpoint's K)
     zoomout_k, zoomout_step : final basis size (default: all stored) and step of ZoomOut (``_zo``)
     fmap_basic_iters : L-BFGS iterations of the Fmap Basic optimisation (``fmap_*``)
+    nn_precision : ``float64`` (exact nearest neighbours) or ``float32`` (about twice as fast; see
+        :func:`surfmnet.fmap.convert.knn_query`) for the point maps and ICP
 
     Writes into ``out_dir``: ``maps/<src>__<tgt>.txt``, ``pairs.csv`` (per pair:
     mean/p95/max error and seconds), ``errors.npz`` (all per-point errors, per pair
     offsets) and ``timing.json``. Geodesic matrices are streamed: one target at a time.
     """
     spec = parse_method(method)
+    if nn_precision not in ("float32", "float64"):
+        raise ValueError(f"nn_precision must be float32 or float64, got {nn_precision!r}")
+    nn_dtype = np.float32 if nn_precision == "float32" else np.float64
     out_dir = Path(out_dir)
     (out_dir / "maps").mkdir(parents=True, exist_ok=True)
     dev = pick_device(device)
@@ -167,20 +172,20 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
         s1, s2 = shapes[src], shapes[tgt]
         t = time.perf_counter()
         C_21 = functional_maps(s1, s2)
-        p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs)
+        p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=nn_dtype)
         test_seconds = time.perf_counter() - t + 2 * descriptor_seconds
         post_seconds = 0.0
         if spec["refine"] == "icp":
             t = time.perf_counter()
-            C_21 = icp_refine(C_21, s2.evecs, s1.evecs, n_iters=icp_iters)
-            p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs)
+            C_21 = icp_refine(C_21, s2.evecs, s1.evecs, n_iters=icp_iters, dtype=nn_dtype)
+            p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=nn_dtype)
             post_seconds = time.perf_counter() - t
         elif spec["refine"] == "zo":
             t = time.perf_counter()
             k_final = min(zoomout_k or s1.evecs.shape[1], s1.evecs.shape[1], s2.evecs.shape[1])
             C_21 = zoomout(C_21, s2.evecs, s1.evecs, mass_2=s1.mass, k_final=max(k_final, C_21.shape[0]),
                            step=zoomout_step)
-            p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs)
+            p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=nn_dtype)
             post_seconds = time.perf_counter() - t
         write_map(out_dir / "maps" / f"{src}__{tgt}.txt", p2p_12)
         row: dict[str, Any] = {"source": src, "target": tgt, "seconds_test": test_seconds, "seconds_post": post_seconds}
@@ -212,7 +217,7 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
     timing = {
         "method": method, "device": str(dev), "device_name": describe_device(dev), "n_pairs": len(rows),
         "n_evaluated": len(evaluated_pairs),
-        "k_eig": int(k),
+        "k_eig": int(k), "nn_precision": nn_precision,
         "descriptor_seconds_per_shape": descriptor_seconds,
         "test_seconds_per_pair": float(np.mean([r["seconds_test"] for r in rows])) if rows else 0.0,
         "post_seconds_per_pair": float(np.mean([r["seconds_post"] for r in rows])) if rows else 0.0,

@@ -18,7 +18,8 @@ _KDTREE_MAX_DIM = 8
 # float64 entries (64 MiB), so memory stays bounded for large meshes.
 _BRUTE_BLOCK = 2**23
 
-def knn_query(data: np.ndarray, query: np.ndarray, batch: int | None = None) -> np.ndarray:
+def knn_query(data: np.ndarray, query: np.ndarray, batch: int | None = None,
+              dtype: type = np.float64) -> np.ndarray:
     """Exact nearest neighbour of each query row among the data rows (Euclidean).
 
     k-d tree for dimension <= 8, otherwise brute force in float64 on chunks of queries using
@@ -32,14 +33,17 @@ def knn_query(data: np.ndarray, query: np.ndarray, batch: int | None = None) -> 
         Query points.
     batch : int, optional
         Queries per brute-force chunk; default keeps each (batch, N) block near 64 MiB.
+    dtype : float64 (exact; the default, as pyFM) or float32 (twice as fast: the brute-force
+        distances are then rounded to float32, so near-ties within ~1e-6 relative may resolve
+        differently)
 
     Returns
     -------
     idx : (M,) int64
         ``idx[j]`` is the row of ``data`` closest to ``query[j]`` (first one on exact ties).
     """
-    data = np.asarray(data, dtype=np.float64)
-    query = np.asarray(query, dtype=np.float64)
+    data = np.asarray(data, dtype=dtype)
+    query = np.asarray(query, dtype=dtype)
     if data.ndim != 2 or query.ndim != 2 or data.shape[1] != query.shape[1]:
         raise ValueError(f"data (N, d) and query (M, d) must share d, got {data.shape}, {query.shape}")
     if data.shape[0] == 0:
@@ -68,7 +72,7 @@ def _check_fmap(C_12: np.ndarray, evecs_1: np.ndarray, evecs_2: np.ndarray) -> t
         raise ValueError(f"evecs_2 must be (V2, >= K2={K2}), got {evecs_2.shape}")
     return K2, K1
 
-def p2p_from_fmap(C_12: np.ndarray, evecs_1: np.ndarray, evecs_2: np.ndarray) -> np.ndarray:
+def p2p_from_fmap(C_12: np.ndarray, evecs_1: np.ndarray, evecs_2: np.ndarray, dtype: type = np.float64) -> np.ndarray:
     """Point-to-point map from a functional map by nearest neighbours in the spectral embedding.
 
     Parameters
@@ -88,7 +92,7 @@ def p2p_from_fmap(C_12: np.ndarray, evecs_1: np.ndarray, evecs_2: np.ndarray) ->
     K2, K1 = _check_fmap(C_12, evecs_1, evecs_2)
     emb_1 = np.asarray(evecs_1, dtype=np.float64)[:, :K1] @ C_12.T  # (V1, K2): deltas of shape 1 pushed to 2
     emb_2 = np.asarray(evecs_2, dtype=np.float64)[:, :K2]  # (V2, K2)
-    return knn_query(emb_1, emb_2)
+    return knn_query(emb_1, emb_2, dtype=dtype)
 
 def _apply_mass(mass: np.ndarray | scipy.sparse.spmatrix, X: np.ndarray) -> np.ndarray:
     """diag(mass) @ X for a (V,) vector or a (V, V) sparse/dense matrix."""

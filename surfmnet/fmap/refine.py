@@ -20,6 +20,7 @@ def icp_refine(
     evecs_2: np.ndarray,
     n_iters: int = 10,
     mass_2: np.ndarray | scipy.sparse.spmatrix | None = None,
+    dtype: type = np.float64,
 ) -> np.ndarray:
     """Spectral ICP (Ovsjanikov et al. 2012): alternate p2p and orthogonal Procrustes.
 
@@ -37,6 +38,7 @@ def icp_refine(
     n_iters : int
     mass_2 : (V2,) float or sparse, optional
         See :func:`fmap_from_p2p` (pyFM default: None, least squares).
+    dtype : precision of the nearest-neighbour search (:func:`knn_query`)
 
     Returns
     -------
@@ -51,7 +53,7 @@ def icp_refine(
     # (the least-squares solve of fmap_from_p2p, factorised once instead of n_iters times)
     pinv_2 = None if mass_2 is not None else scipy.linalg.pinv(evecs_2)
     for it in range(n_iters):
-        p2p = p2p_from_fmap(C, evecs_1, evecs_2)
+        p2p = p2p_from_fmap(C, evecs_1, evecs_2, dtype=dtype)
         C_p2p = fmap_from_p2p(p2p, evecs_1, evecs_2, mass_2) if pinv_2 is None else pinv_2 @ evecs_1[p2p]
         U, _, Vt = scipy.linalg.svd(C_p2p)
         C_new = U @ np.eye(K2, K1) @ Vt

@@ -23,6 +23,7 @@ rule evaluate:
         pairs=lambda w: dataset_of(w).match_pairs(),
         evaluated=lambda w: evaluated_shapes(dataset_of(w)),
         icp_iters=config["evaluate"]["icp_iters"],
+        nn_precision=config["evaluate"]["nn_precision"],
         zoomout=config["evaluate"]["zoomout"],
         fmap_basic_iters=config["evaluate"]["fmap_basic_iters"],
         k_eig=lambda w: optimisation_k(w),

@@ -52,6 +52,7 @@ use rule evaluate as evaluate_variant with:
         pairs=lambda w: study_pairs(dataset_of(w)),
         evaluated=lambda w: evaluated_shapes(dataset_of(w)),
         icp_iters=config["evaluate"]["icp_iters"],
+        nn_precision=config["evaluate"]["nn_precision"],
         zoomout=config["evaluate"]["zoomout"],
         fmap_basic_iters=config["evaluate"]["fmap_basic_iters"],
         k_eig=lambda w: optimisation_k(w),

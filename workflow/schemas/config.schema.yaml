@@ -169,6 +169,10 @@ properties:
         $ref: "#/$defs/methods"
         default: [surfmnet_sub, surfmnet_sub_icp, surfmnet_all, surfmnet_all_icp]
       icp_iters: {type: integer, minimum: 0, default: 10, description: iterations of spectral ICP (`_icp`)}
+      nn_precision:
+        enum: [float32, float64]
+        default: float32
+        description: precision of the nearest-neighbour searches of point maps and ICP (float64 - exact)
       zoomout:
         type: object
         additionalProperties: false

@@ -18,4 +18,4 @@ method = p.get("method") or snakemake.wildcards.method  # study variants name th
 run_rule(snakemake, evaluate_method, method, model[0], caches, geodesics,
          [tuple(pair) for pair in p.pairs], snakemake.output[0], icp_iters=p.icp_iters, device=p.device,
          descriptor=p.descriptor, k_eig=p.k_eig, zoomout_k=p.zoomout.get("k_final"),
-         zoomout_step=p.zoomout.get("step", 5), fmap_basic_iters=p.fmap_basic_iters)
+         zoomout_step=p.zoomout.get("step", 5), fmap_basic_iters=p.fmap_basic_iters, nn_precision=p.nn_precision)
