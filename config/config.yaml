@@ -30,8 +30,16 @@ train:
 # one (meant for a GPU); `cpu` is chosen by the training study (README, "Choosing the CPU preset");
 # `quick` is for studies and the synthetic main job; `smoke` is for tests.
 presets:
+  # paper: the published schedule and the paper's reading of the loss (the `model` section: all four
+  # terms, raw eigenvalues, E4 on V/n-rescaled operators, ELU, random initialisation)
   paper: {batch_size: 10, n_steps: 10000, lr: 1.0e-3, n_samples: 1500, checkpoint_every: 500}
-  cpu:   {batch_size: 4, n_steps: 1000, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 100}
+  # cpu: the training study's best variant (balanced loss, identity start, ReLU + batch norm)
+  cpu:   {batch_size: 4, n_steps: 1300, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 100,
+          enabled: [true, true, true, false], e3_evals: normalised, weights: [1.0e+3, 1.0e+3, 1.0e+3, 1.0e+5],
+          zero_init: true, activation: relu_bn}
+  # cpu_paper: the cpu schedule with the paper's reading of the loss (the `model` section); the base of
+  # the training study's variants
+  cpu_paper: {batch_size: 4, n_steps: 1000, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 100}
   quick: {batch_size: 4, n_steps: 250, lr: 1.0e-3, n_samples: 600, k_eig: 30, checkpoint_every: 50}
   smoke: {batch_size: 2, n_steps: 60, lr: 1.0e-3, n_samples: 500, checkpoint_every: 20}
 
@@ -73,7 +81,7 @@ studies:
     seconds: 300
     n_pairs: 15
     snapshots: 4
-    preset: null
+    preset: cpu_paper
     variants:
       paper_reading: {}                                    # all four terms, raw eigenvalues, V/n-rescaled E4
       e4_off: {enabled: [true, true, true, false]}         # the released code's loss

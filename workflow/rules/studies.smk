@@ -168,8 +168,7 @@ rule training_study:
         code=code("study_report"),
         names=list(config["studies"]["training"]["variants"]),
         overrides=config["studies"]["training"]["variants"],
-        schedule=lambda w: study_schedule(w, with_k=True)
-        + f", {config['studies']['training']['seconds']:g} s per variant",
+        schedule=lambda w: training_schedule(w),
     script:
         "../scripts/study_report.py"
 
