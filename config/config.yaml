@@ -1,5 +1,6 @@
 # surfmnet workflow configuration. Validated against workflow/schemas/config.schema.yaml.
-# Threads, memory and GPUs are not set here: they live in workflow/profiles/.
+# Every key has a default and a description in the schema; threads and memory are set in the
+# rules, and a profile (workflow/profiles/) overrides them.
 
 # `snakemake --cores 2` with no target builds results/<d> for each of these.
 default_datasets: [synthetic]
@@ -22,7 +23,7 @@ preprocess:
     method: heat            # heat | fmm | exact (exact needs the optional gdist package)
 
 train:
-  preset: cpu               # cpu | paper | smoke (see presets below)
+  preset: cpu               # a key of `presets` below
   seed: 0
   descriptor: shot          # shot | wks | hks: input descriptors of the network
 
@@ -52,23 +53,22 @@ model:
   e4_fraction: 0.2
 
 evaluate:
-  # opt-in (slower on a CPU): `_zo` (ZoomOut, ~5-10 s per 5k pair here), baselines fmap_basic,
-  # fmap_ours_opt_sub, fmap_ours_opt_all (~4 s per pair), fmnet; `_icp`/`_zo` of any base
+  # opt-in (seconds per pair on a CPU, see the README): `_zo` (ZoomOut), the baselines fmap_basic,
+  # fmap_ours_opt_sub, fmap_ours_opt_all, fmnet; `_icp`/`_zo` of any base
   methods: [surfmnet_sub, surfmnet_sub_icp, surfmnet_all, surfmnet_all_icp]
   icp_iters: 10
   zoomout: {k_final: 120, step: 5}   # ZoomOut (`<method>_zo`) from the model's K up to k_final
   fmap_basic_iters: 50               # L-BFGS iterations of Fmap Basic / Fmap Ours Opt
   # basis size of Fmap Basic / Fmap Ours Opt (null: the training preset's K). They train nothing, so
-  # the CPU preset's K = 30 is no saving for them; 120 is the paper's K (FAUST_r: fmap_basic 92.5 mean
-  # error at K = 30, see the README for K = 120)
+  # the CPU preset's K = 30 is no saving for them; 120 is the paper's K
   fmap_k: 120
   curve_max: 0.25
 
 # Opt-in studies: snakemake --cores 2 results/studies/<dataset>/{ablation.md,k_sensitivity.png,correlation.png,texture}
 studies:
   n_pairs: 60               # test pairs each study variant is evaluated on (null: all)
-  # Schedule of every study training run (null: the dataset's preset). `quick` keeps the 16 runs of the
-  # ablation and K studies at ~1.5 min each on a 2-core CPU; the studies compare variants under one
+  # Schedule of every ablation / K / correlation run (null: the dataset's preset). `quick` keeps the
+  # 16 runs of the ablation and K studies short on a CPU; the studies compare variants under one
   # short schedule, so their absolute errors are above the main table's (use `paper` on a GPU).
   preset: quick
   k_values: [20, 30, 50, 80, 100, 120, 150]

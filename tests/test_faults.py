@@ -119,9 +119,22 @@ def test_checkpoints_are_loaded_without_executing_code(tmp_path):
             return (Path.touch, (marker,))
 
     torch.save({"checkpoint_version": 1, "payload": Exploit()}, tmp_path / "evil.pt", pickle_module=pickle)
-    with pytest.raises(InputError, match="evil.pt"):
+    with pytest.raises(InputError, match="evil.pt") as err:
         load_checkpoint(tmp_path / "evil.pt")
     assert not marker.exists()
+    # the message says what the file is not, and gives no advice that would run its code
+    assert "not a surfmnet checkpoint" in str(err.value) and "weights_only" not in str(err.value)
+
+
+def test_a_point_cloud_is_named_as_such(tmp_path):
+    from surfmnet.errors import InputError
+    from surfmnet.geometry.mesh import load_mesh
+
+    cloud = tmp_path / "cloud.ply"
+    cloud.write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                     "property float z\nend_header\n0 0 0\n1 0 0\n0 1 0\n")
+    with pytest.raises(InputError, match="cloud.ply: has 3 vertices and no faces: a point cloud"):
+        load_mesh(cloud)
 
 
 def test_configs_are_parsed_not_executed(tmp_path):
