@@ -52,8 +52,14 @@ def icp_refine(
     # Phi_2^+ once: each iteration's functional map is then one (K2, V2) @ (V2, K1) product
     # (the least-squares solve of fmap_from_p2p, factorised once instead of n_iters times)
     pinv_2 = None if mass_2 is not None else scipy.linalg.pinv(evecs_2)
+    previous = None
     for it in range(n_iters):
         p2p = p2p_from_fmap(C, evecs_1, evecs_2, dtype=dtype)
+        if previous is not None and np.array_equal(p2p, previous):
+            # the same point map gives the same C: every further iteration is this one again
+            logger.debug("icp converged after %d iterations", it)
+            break
+        previous = p2p
         C_p2p = fmap_from_p2p(p2p, evecs_1, evecs_2, mass_2) if pinv_2 is None else pinv_2 @ evecs_1[p2p]
         U, _, Vt = scipy.linalg.svd(C_p2p)
         C_new = U @ np.eye(K2, K1) @ Vt

@@ -1,0 +1,59 @@
+"""Testing and ICP time per pair on real caches: map extraction (nearest neighbours in the spectral
+embedding) and 10 ICP iterations, for both nearest-neighbour precisions.
+
+    python benchmarks/bench_evaluate.py results/cache/faust_remeshed/tr_reg_080.h5 \
+        results/cache/faust_remeshed/tr_reg_081.h5 [--k 30] [--iters 10] [--repeats 3]
+
+The functional map is the least-squares map of the raw SHOT descriptors (what an untrained
+identity-initialised network gives), so the timings are those of a real pair.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from surfmnet.cache import read_cache
+from surfmnet.fmap.convert import p2p_from_fmap
+from surfmnet.fmap.layer import project, solve_fmap
+from surfmnet.fmap.refine import icp_refine
+
+
+def best_time(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return min(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("source")
+    parser.add_argument("target")
+    parser.add_argument("--k", type=int, default=30)
+    parser.add_argument("--iters", type=int, default=10)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=torch.get_num_threads())
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    s1, _ = read_cache(args.source, names=["mass", "evals", "evecs", "shot"], k=args.k)
+    s2, _ = read_cache(args.target, names=["mass", "evals", "evecs", "shot"], k=args.k)
+    t = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float64))[None]  # noqa: E731
+    C_21 = solve_fmap(project(t(s2["evecs"]), t(s2["mass"]), t(s2["shot"])),
+                      project(t(s1["evecs"]), t(s1["mass"]), t(s1["shot"])))[0].numpy()
+    print(f"threads {torch.get_num_threads()}, V = {len(s1['mass'])} / {len(s2['mass'])}, K = {args.k}")
+    for dtype in (np.float64, np.float32):
+        extract = best_time(lambda: p2p_from_fmap(C_21, s2["evecs"], s1["evecs"], dtype=dtype), args.repeats)
+        icp = best_time(lambda: icp_refine(C_21, s2["evecs"], s1["evecs"], n_iters=args.iters, dtype=dtype),
+                        args.repeats)
+        print(f"nearest neighbours in {np.dtype(dtype).name}: map extraction {extract:.3f} s, "
+              f"ICP ({args.iters} iterations at most) {icp:.3f} s, both {extract + icp:.3f} s per pair")
+
+
+if __name__ == "__main__":
+    main()
