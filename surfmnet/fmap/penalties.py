@@ -214,7 +214,8 @@ def normalise_channels(feats: Tensor, mass: Tensor, eps: float = 1e-12) -> Tenso
     -------
     (B, V, D) float, ``f_c / sqrt(sum_v mass_v f_vc^2)``
     """
-    _check_spectral(feats, mass)
+    if feats.ndim != 3 or mass.shape != feats.shape[:2]:
+        raise ValueError(f"feats (B, V, D) and mass (B, V) must agree, got {tuple(feats.shape)}, {tuple(mass.shape)}")
     norm = (mass[..., None] * feats.square()).sum(dim=1, keepdim=True)  # (B, 1, D)
     return feats / (norm + eps).sqrt()
 

@@ -179,6 +179,12 @@ def report_inputs(w):
     }
 
 
+def k_sensitivity_evals(wildcards):
+    """Evaluation folders of the K study; every K must fit in the stored basis (named error otherwise)."""
+    k_sizes(wildcards, study_preset(wildcards), studies=True)
+    return [f"results/studies/{wildcards.dataset}/k_sensitivity/k{k}/eval" for k in config["studies"]["k_values"]]
+
+
 def study_overrides(study, variant):
     """Model and schedule fields a study variant changes."""
     if study == "ablation":

@@ -24,7 +24,7 @@ rule evaluate:
         evaluated=lambda w: evaluated_shapes(dataset_of(w)),
         icp_iters=config["evaluate"]["icp_iters"],
         nn_precision=config["evaluate"]["nn_precision"],
-        zoomout=config["evaluate"]["zoomout"],
+        zoomout=lambda w: dict(config["evaluate"]["zoomout"], k_final=k_sizes(w)["zoomout"]),
         fmap_basic_iters=config["evaluate"]["fmap_basic_iters"],
         k_eig=lambda w: optimisation_k(w),
         descriptor=config["train"]["descriptor"],

@@ -53,7 +53,7 @@ use rule evaluate as evaluate_variant with:
         evaluated=lambda w: evaluated_shapes(dataset_of(w)),
         icp_iters=config["evaluate"]["icp_iters"],
         nn_precision=config["evaluate"]["nn_precision"],
-        zoomout=config["evaluate"]["zoomout"],
+        zoomout=lambda w: dict(config["evaluate"]["zoomout"], k_final=k_sizes(w)["zoomout"]),
         fmap_basic_iters=config["evaluate"]["fmap_basic_iters"],
         k_eig=lambda w: optimisation_k(w),
         descriptor=config["train"]["descriptor"],
@@ -118,11 +118,7 @@ rule ablation_study:
 
 rule k_sensitivity_study:
     input:
-        lambda w: [
-            f"results/studies/{w.dataset}/k_sensitivity/k{k}/eval"
-            for k in config["studies"]["k_values"]
-            if k_sizes(w, study_preset(w), studies=True)
-        ],
+        k_sensitivity_evals,
     output:
         png=report(
             "results/studies/{dataset}/k_sensitivity.png",
