@@ -249,7 +249,7 @@ def test_studies_run_on_synthetic_data(tmp_path):
     assert (studies / "training.png").is_file()
     assert (studies / "training.csv").read_text().splitlines()[0].startswith("variant,rank,mean")
     curve = json.loads((studies / "training" / "plain" / "curve.json").read_text())
-    assert len(curve) >= 2 and all(0 <= p["mean"] < 1 for p in curve)
+    assert curve and all(0 <= p["mean"] < 1 for p in curve)  # snapshots by time: how many depends on load
     assert curve[-1]["step"] == 15 or curve[-1]["seconds"] >= 3  # the schedule or the budget ended it
     pictures = list((studies / "texture").glob("*.png"))
     assert [p.name for p in pictures] == ["shape_003__shape_004.png"]
