@@ -355,10 +355,12 @@ def test_shot_matches_pcl(mesh, radius, tmp_path, request):
 def _eigs(verts: np.ndarray, faces: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     import robust_laplacian
 
+    from surfmnet.geometry.spectral import eigenbasis
+
     L, M = robust_laplacian.mesh_laplacian(np.asarray(verts, dtype=np.float64), np.asarray(faces))
-    evals, evecs = sla.eigsh(L, k, M, sigma=-1e-8)
-    order = np.argsort(evals)
-    return evals[order], evecs[:, order]
+    # The project's solver has a deterministic start vector: a random one (eigsh's default)
+    # occasionally misses one member of a degenerate sphere band, which breaks isotropy.
+    return eigenbasis(L, M.diagonal(), k)
 
 
 @pytest.fixture(scope="module")

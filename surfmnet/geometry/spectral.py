@@ -99,7 +99,9 @@ def eigenbasis(L: sp.spmatrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np
     # shift-invert slightly below 0 keeps (L - sigma M) positive definite, so the
     # factorisation is stable even though L itself is singular
     sigma = -1e-8 * float(L.diagonal().mean()) / float(np.mean(mass))
-    v0 = np.ones(n) / np.sqrt(n)  # deterministic start vector
+    # deterministic start vector; not the constant vector, which is itself an eigenvector
+    # (a Krylov space grown from it is invariant, and ARPACK must restart at random)
+    v0 = np.random.default_rng(0).standard_normal(n)
     for attempt in range(3):
         try:
             evals, evecs = sla.eigsh(L.tocsc(), k=k, M=M.tocsc(), sigma=sigma, which="LM", v0=v0)
