@@ -41,6 +41,8 @@ presets:
   # cpu_paper: the cpu schedule with the paper's reading of the loss (the `model` section); the base of
   # the training study's variants
   cpu_paper: {batch_size: 4, n_steps: 1000, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 100}
+  # diffusion_cpu: the DiffusionNet methods' schedule (whole shapes, one pair per step)
+  diffusion_cpu: {batch_size: 1, n_steps: 2000, lr: 1.0e-3, n_samples: 0, checkpoint_every: 100}
   quick: {batch_size: 4, n_steps: 250, lr: 1.0e-3, n_samples: 600, k_eig: 30, checkpoint_every: 50}
   smoke: {batch_size: 2, n_steps: 60, lr: 1.0e-3, n_samples: 500, checkpoint_every: 20}
 
@@ -51,6 +53,15 @@ model:
   weights: [1000.0, 1000.0, 1.0, 100000.0]   # w1..w4 (bijectivity, orthogonality, Laplacian, descriptor products)
   enabled: [true, true, true, true]     # switch E1..E4 on/off
   e4_fraction: 0.2
+
+# The DiffusionNet backbone (Sharp et al. 2022) trained by SURFMNet's losses: methods diffusion_sub,
+# diffusion_all (+ _icp, _zo). `model` overrides the `model` section above for them.
+diffusion:
+  descriptor: wks           # wks | shot | hks | xyz (xyz: randomly rotated in training)
+  preset: diffusion_cpu
+  model: {backbone: diffusion, n_blocks: 4, width: 128, out_dim: 128, diffusion_k: 128, k_eig: 30,
+          enabled: [true, true, true, false], e3_evals: normalised, weights: [1.0e+3, 1.0e+3, 1.0e+3, 1.0e+5],
+          coupling_weight: 0.0}
 
 evaluate:
   # opt-in (seconds per pair on a CPU, see the README): `_zo` (ZoomOut), the baselines fmap_basic,

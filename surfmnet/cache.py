@@ -108,8 +108,19 @@ def read_cache(path: str | os.PathLike, names: Iterable[str] = CACHE_DATASETS, k
     ----------
     k : if given, the cache must hold at least ``k`` eigenpairs (they are truncated to ``k``)
     descriptor, descriptor_dim : if given, that dataset must have this width
+
+    The name ``xyz`` gives the vertex coordinates centred on the area-weighted centroid (the
+    shapes are already normalised to unit area): an extrinsic input descriptor.
     """
+    names = list(names)
+    wants_xyz = "xyz" in names
+    if wants_xyz:
+        names = [n for n in names if n != "xyz"] + [n for n in ("verts", "mass") if n not in names]
     data, attrs = read_h5(path, names)
+    if wants_xyz:
+        w = data["mass"].astype(np.float64)
+        centroid = (w[:, None] * data["verts"]).sum(axis=0) / w.sum()
+        data["xyz"] = (data["verts"] - centroid).astype(np.float32)
     if k is not None and "evecs" in data:
         have = data["evecs"].shape[1]
         if have < k:
@@ -122,3 +133,32 @@ def read_cache(path: str | os.PathLike, names: Iterable[str] = CACHE_DATASETS, k
         if width != descriptor_dim:
             raise InputError(path, f"descriptor {descriptor!r} has width {width}, the model expects {descriptor_dim}")
     return data, attrs
+
+
+def write_operators(path: str | os.PathLike, grad_x, grad_y, frames: np.ndarray, attrs: Mapping[str, Any]) -> None:
+    """The diffusion backbone's operators of one shape, beside (not inside) its cache.
+
+    grad_x, grad_y : (V, V) scipy sparse; frames : (V, 3, 3) float.
+    """
+    datasets = {"frames": frames}
+    for name, matrix in (("grad_x", grad_x), ("grad_y", grad_y)):
+        csr = matrix.tocsr()
+        datasets.update({f"{name}_data": csr.data, f"{name}_indices": csr.indices.astype(np.int64),
+                         f"{name}_indptr": csr.indptr.astype(np.int64)})
+    write_h5(path, datasets, {"format_version": FORMAT_VERSION, "kind": "operators",
+                              "n_verts": int(grad_x.shape[0]), **dict(attrs)})
+
+
+def read_operators(path: str | os.PathLike, n_verts: int | None = None) -> tuple[Any, Any]:
+    """``grad_x, grad_y`` (V, V) scipy CSR from :func:`write_operators`' file; ``n_verts``, if
+    given, must match (the operators belong to that cache)."""
+    import scipy.sparse as sp
+
+    names = [f"{m}_{part}" for m in ("grad_x", "grad_y") for part in ("data", "indices", "indptr")]
+    data, attrs = read_h5(path, names)
+    n = int(attrs.get("n_verts", -1))
+    if n_verts is not None and n != n_verts:
+        raise InputError(path, f"operators are for {n} vertices, the shape's cache has {n_verts}; "
+                         "re-run the operators rule")
+    return tuple(sp.csr_matrix((data[f"{m}_data"], data[f"{m}_indices"], data[f"{m}_indptr"]), shape=(n, n))
+                 for m in ("grad_x", "grad_y"))

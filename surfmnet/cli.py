@@ -24,7 +24,9 @@ def _match(args: argparse.Namespace) -> int:
     from surfmnet.evaluation.evaluate import EvalShape, fmap_21_from_descriptors, learned_descriptors, write_map
     from surfmnet.fmap.convert import p2p_from_fmap
     from surfmnet.fmap.refine import icp_refine
+    from surfmnet.geometry.operators import gradient_operators
     from surfmnet.methods.training import load_model, pick_device
+    from surfmnet.networks.diffusionnet import ShapeOperators, sparse_tensor
     from surfmnet.workflow.stages import preprocess_in_memory
 
     device = pick_device(args.device)
@@ -35,25 +37,37 @@ def _match(args: argparse.Namespace) -> int:
     cfg = model.config
     shapes = []
     t0 = time.perf_counter()
+    diffusion = cfg.backbone == "diffusion"
+    # the training caches' basis size: WKS/HKS depend on it, and the diffusion backbone needs its own K
+    k = max(cfg.k_eig, int(pre.get("k", cfg.k_eig)), cfg.diffusion_k if diffusion else 0)
     for path in (args.source, args.target):
-        data = preprocess_in_memory(path, k=cfg.k_eig, laplacian=pre.get("laplacian", "cotan"),
+        data = preprocess_in_memory(path, k=k, laplacian=pre.get("laplacian", "cotan"),
                                     shot_radius=float(pre.get("shot_radius", 0.05)),
                                     shot_bins=int(pre.get("shot_bins", 11)),
                                     wks_energies=int(pre.get("wks_energies", 100)),
                                     hks_times=int(pre.get("hks_times", 16)))
+        if descriptor == "xyz":
+            centroid = (data["mass"][:, None] * data["verts"]).sum(axis=0) / data["mass"].sum()
+            data["xyz"] = data["verts"] - centroid
         feats = data[descriptor].astype(np.float32)
         if feats.shape[1] != cfg.in_dim:
             raise InputError(args.model, f"model expects {descriptor} width {cfg.in_dim}, the mesh gives {feats.shape[1]}")
         s = EvalShape(str(path), data["evecs"], data["mass"], feats, None)
-        s.learned = learned_descriptors(model, feats, device)
+        ops = None
+        if diffusion:
+            grad_x, grad_y = gradient_operators(data["verts"], data["faces"])
+            t = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32))  # noqa: E731
+            ops = ShapeOperators(t(data["mass"]), t(data["evals"][:cfg.diffusion_k]),
+                                 t(data["evecs"][:, :cfg.diffusion_k]), sparse_tensor(grad_x), sparse_tensor(grad_y))
+        s.learned = learned_descriptors(model, feats, device, ops)
         shapes.append(s)
     logger.info("preprocessed both shapes in %.2fs", time.perf_counter() - t0)
     s1, s2 = shapes
     with torch.no_grad():
-        C_21 = fmap_21_from_descriptors(s1, s2, cfg.fmap_eps)
+        C_21 = fmap_21_from_descriptors(s1, s2, cfg.fmap_eps, cfg.k_eig)
     if args.icp:
-        C_21 = icp_refine(C_21, s2.evecs, s1.evecs, n_iters=args.icp)
-    p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs)
+        C_21 = icp_refine(C_21, s2.evecs[:, :cfg.k_eig], s1.evecs[:, :cfg.k_eig], n_iters=args.icp)
+    p2p_12 = p2p_from_fmap(C_21, s2.evecs[:, :cfg.k_eig], s1.evecs[:, :cfg.k_eig])
     write_map(args.output, p2p_12)
     logger.info("wrote %s: %d source vertices -> target vertices (total %.2fs)", args.output, len(p2p_12),
                 time.perf_counter() - t0)

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import scipy.sparse.linalg as sla
 import trimesh
 from conftest import grid_rectangle
 

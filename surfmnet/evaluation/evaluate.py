@@ -27,7 +27,8 @@ from surfmnet.fmap.layer import project, solve_fmap
 from surfmnet.fmap.refine import icp_refine, zoomout
 from surfmnet.methods.fmap_basic import fmap_basic
 from surfmnet.methods.names import parse_method
-from surfmnet.methods.training import describe_device, load_model, pick_device
+from surfmnet.methods.training import describe_device, load_model, pick_device, shape_operators
+from surfmnet.networks.diffusionnet import ShapeOperators
 
 logger = logging.getLogger(__name__)
 
@@ -40,18 +41,22 @@ class EvalShape:
     mass: np.ndarray         # (V,)
     feats: np.ndarray        # (V, D) input descriptors
     corres: np.ndarray | None  # (N,) ground-truth vertex of each template point
-    learned: np.ndarray | None = None  # (V, D) network output
+    learned: np.ndarray | None = None  # (V, F) network output
     evals: np.ndarray | None = None    # (K,)
+    ops: ShapeOperators | None = None  # the diffusion backbone's operators
 
 
-def load_test_shapes(cache_paths: dict[str, str | os.PathLike], k: int, descriptor: str, in_dim: int) -> dict[str, EvalShape]:
+def load_test_shapes(cache_paths: dict[str, str | os.PathLike], k: int, descriptor: str, in_dim: int | None,
+                     operator_paths: dict[str, str | os.PathLike] | None = None,
+                     diffusion_k: int = 0) -> dict[str, EvalShape]:
+    """Test shapes' inputs; with ``operator_paths``, each shape also gets its DiffusionNet operators."""
     shapes, sources = {}, {}
     for name, path in cache_paths.items():
         # all stored eigenfunctions are kept: ZoomOut grows the basis beyond the model's k
         data, _ = read_cache(path, names=["mass", "evals", "evecs", descriptor], descriptor=descriptor,
                              descriptor_dim=in_dim)
-        if data["evecs"].shape[1] < k:
-            raise InputError(path, f"cache holds {data['evecs'].shape[1]} eigenfunctions but {k} are needed; "
+        if data["evecs"].shape[1] < max(k, diffusion_k):
+            raise InputError(path, f"cache holds {data['evecs'].shape[1]} eigenfunctions but {max(k, diffusion_k)} are needed; "
                              "raise `preprocess.k_eig` and re-run preprocessing")
         corres = None
         try:
@@ -60,6 +65,10 @@ def load_test_shapes(cache_paths: dict[str, str | os.PathLike], k: int, descript
             pass
         shapes[name] = EvalShape(name, data["evecs"].astype(np.float64), data["mass"].astype(np.float64),
                                  data[descriptor].astype(np.float32), corres, evals=data["evals"].astype(np.float64))
+        if operator_paths is not None:
+            if name not in operator_paths:
+                raise ValueError(f"no operators file for test shape {name!r}")
+            shapes[name].ops = shape_operators(data, operator_paths[name], diffusion_k, "cpu")
         sources[name] = path
     lengths = {name: len(s.corres) for name, s in shapes.items() if s.corres is not None}
     if len(set(lengths.values())) > 1:
@@ -73,9 +82,13 @@ def load_test_shapes(cache_paths: dict[str, str | os.PathLike], k: int, descript
 
 
 @torch.no_grad()
-def learned_descriptors(model: torch.nn.Module, feats: np.ndarray, device: torch.device) -> np.ndarray:
-    """Apply the descriptor network to every vertex of a shape. (V, D) -> (V, D) float64."""
-    out = model.net(torch.as_tensor(feats, dtype=torch.float32, device=device)[None])
+def learned_descriptors(model: torch.nn.Module, feats: np.ndarray, device: torch.device,
+                        ops: ShapeOperators | None = None) -> np.ndarray:
+    """Apply the feature network to every vertex of a shape. (V, D) -> (V, F) float64.
+
+    ``ops``: the shape's operators (the diffusion backbone needs them)."""
+    x = torch.as_tensor(feats, dtype=torch.float32, device=device)[None]
+    out = model.descriptors(x, [ops.to(device)] if ops is not None else None)
     return out[0].double().cpu().numpy()
 
 
@@ -106,7 +119,8 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
                     out_dir: str | os.PathLike, icp_iters: int = 10, device: str = "auto",
                     descriptor: str = "shot", progress: bool = True, k_eig: int = 120,
                     zoomout_k: int | None = None, zoomout_step: int = 5, fmap_basic_iters: int = 50,
-                    seed: int = 0, nn_precision: str = "float64") -> dict[str, Any]:
+                    seed: int = 0, nn_precision: str = "float64",
+                    operator_paths: dict[str, str | os.PathLike] | None = None) -> dict[str, Any]:
     """Maps (and errors where ground truth exists) of one method on the test pairs.
 
     Parameters
@@ -119,6 +133,8 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
     fmap_basic_iters : L-BFGS iterations of the Fmap Basic optimisation (``fmap_*``)
     nn_precision : ``float64`` (exact nearest neighbours) or ``float32`` (about twice as fast; see
         :func:`surfmnet.fmap.convert.knn_query`) for the point maps and ICP
+    descriptor : input descriptor of ``fmap_basic``; a trained model uses its checkpoint's
+    operator_paths : per test shape, its operators file (models with the diffusion backbone)
 
     Writes into ``out_dir``: ``maps/<src>__<tgt>.txt``, ``pairs.csv`` (per pair:
     mean/p95/max error and seconds), ``errors.npz`` (all per-point errors, per pair
@@ -138,15 +154,21 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
             raise ValueError(f"method {method!r} needs a trained model")
         model, state = load_model(model_path, device=dev)
         k, eps, in_dim = model.config.k_eig, model.config.fmap_eps, model.config.in_dim
+        descriptor = state["train_config"].get("descriptor", descriptor)  # what the network was trained on
     else:
         k, eps, in_dim = k_eig, 1e-6, None
     if spec["optimise"]:
         k = k_eig  # the optimisation needs no trained basis size: any K works on per-vertex descriptors
-    shapes = load_test_shapes(cache_paths, k, descriptor, in_dim)
+    diffusion = model is not None and model.config.backbone == "diffusion"
+    if diffusion and operator_paths is None:
+        raise ValueError(f"method {method!r}: its model has the diffusion backbone and needs operator files")
+    shapes = load_test_shapes(cache_paths, k, descriptor, in_dim, operator_paths if diffusion else None,
+                              model.config.diffusion_k if diffusion else 0)
 
     t0 = time.perf_counter()
     for s in shapes.values():
-        s.learned = learned_descriptors(model, s.feats, dev) if model is not None else s.feats.astype(np.float64)
+        s.learned = (learned_descriptors(model, s.feats, dev, s.ops) if model is not None
+                     else s.feats.astype(np.float64))
     descriptor_seconds = (time.perf_counter() - t0) / max(len(shapes), 1)
     rng = np.random.default_rng(seed)
 

@@ -224,3 +224,41 @@ def normalised_evals(evals: Tensor) -> Tensor:
     if evals.ndim != 2:
         raise ValueError(f"evals must be (B, K), got {tuple(evals.shape)}")
     return evals / evals[:, -1:].clamp_min(torch.finfo(evals.dtype).tiny)
+
+
+def coupling_loss(C_12: Tensor, C_21: Tensor, feats_1: Tensor, feats_2: Tensor, evecs_1: Tensor, mass_1: Tensor,
+                  evecs_2: Tensor, mass_2: Tensor, tau: float = 0.07) -> Tensor:
+    """Spatial-spectral coupling (as ULRSSM, Cao et al. 2023): the solved maps should agree with
+    the ones induced by soft point maps from feature similarity.
+
+    ``Pi_21 = softmax_rows(<f_2, f_1> / tau)`` on per-vertex unit-norm features sends functions on
+    shape 1 to shape 2, so it induces ``Phi_2^T M_2 Pi_21 Phi_1``; the loss is
+    ``||C_12 - Phi_2^T M_2 Pi_21 Phi_1||^2 + ||C_21 - Phi_1^T M_1 Pi_12 Phi_2||^2``.
+    Zero-mass (padding) vertices take no part.
+
+    Parameters
+    ----------
+    C_12 : (B, K2, K1) float
+    C_21 : (B, K1, K2) float
+    feats_1, feats_2 : (B, V1, D), (B, V2, D) float
+    evecs_1, mass_1, evecs_2, mass_2 : (B, V1, K1), (B, V1), (B, V2, K2), (B, V2) float
+    tau : float
+        Softmax temperature on cosine similarities.
+
+    Returns
+    -------
+    coupling : (B,) float
+    """
+    _check_pair(C_12, C_21)
+    _check_spectral(evecs_1, mass_1, feats_1)
+    _check_spectral(evecs_2, mass_2, feats_2)
+    unit_1 = torch.nn.functional.normalize(feats_1, dim=-1)
+    unit_2 = torch.nn.functional.normalize(feats_2, dim=-1)
+    similarity = unit_2 @ unit_1.transpose(1, 2) / tau  # (B, V2, V1)
+    absent_1 = (mass_1 <= 0)[:, None, :]  # (B, 1, V1)
+    absent_2 = (mass_2 <= 0)[:, :, None]  # (B, V2, 1)
+    Pi_21 = torch.softmax(similarity.masked_fill(absent_1, float("-inf")), dim=2)  # (B, V2, V1)
+    Pi_12 = torch.softmax(similarity.masked_fill(absent_2, float("-inf")), dim=1).transpose(1, 2)  # (B, V1, V2)
+    induced_12 = (evecs_2 * mass_2[..., None]).transpose(1, 2) @ (Pi_21 @ evecs_1)  # (B, K2, K1)
+    induced_21 = (evecs_1 * mass_1[..., None]).transpose(1, 2) @ (Pi_12 @ evecs_2)  # (B, K1, K2)
+    return _sq_frob(C_12 - induced_12) + _sq_frob(C_21 - induced_21)

@@ -17,6 +17,8 @@ BASES: dict[str, tuple[str | None, str | None, bool]] = {
     "fmap_ours_opt_all": ("surfmnet_all", "all", True),
     "fmap_basic": (None, None, True),
     "fmnet": ("fmnet", None, False),
+    "diffusion_sub": ("diffusion_sub", "sub", False),
+    "diffusion_all": ("diffusion_all", "all", False),
 }
 #: refinement suffix -> refinement name
 REFINEMENTS = {"": None, "_icp": "icp", "_zo": "zo"}
@@ -43,7 +45,8 @@ def parse_method(method: str) -> dict[str, Any]:
     -------
     dict with ``base`` (e.g. "surfmnet_sub"), ``model`` (checkpoint stem it needs, or None),
     ``setting`` ("sub"/"all"/None), ``optimise`` (Fmap Basic-style optimisation of C),
-    ``refine`` (None, "icp" or "zo") and ``icp`` (bool).
+    ``refine`` (None, "icp" or "zo"), ``icp`` (bool) and ``backbone`` ("diffusion" for the
+    DiffusionNet methods, whose inputs include per-shape operators; else "resmlp").
     """
     m = METHOD_RE.match(method) if isinstance(method, str) else None
     if not m:
@@ -52,7 +55,7 @@ def parse_method(method: str) -> dict[str, Any]:
     model, setting, optimise = BASES[base]
     refine = REFINEMENTS[m.group("refine") or ""]
     return {"base": base, "model": model, "setting": setting, "optimise": optimise, "refine": refine,
-            "icp": refine == "icp"}
+            "icp": refine == "icp", "backbone": "diffusion" if base.startswith("diffusion") else "resmlp"}
 
 
 def is_method(name: str) -> bool:

@@ -1,6 +1,7 @@
 """SURFMNet (Roufosse et al. 2019) in one place: its config dataclass (carried by checkpoints),
-the weighted loss, and the model (descriptor network -> functional-map layer -> penalties).
-Loss conventions and their sources: ``docs/design/losses.md``.
+the weighted loss, and the model (feature network -> functional-map layer -> penalties). The
+feature network is the paper's residual MLP or DiffusionNet. Loss conventions and their sources:
+``docs/design/losses.md``; the DiffusionNet backbone: ``docs/design/diffusionnet.md``.
 """
 
 from __future__ import annotations
@@ -18,12 +19,14 @@ from torch import Tensor
 from surfmnet.fmap.layer import _check_spectral, project, solve_fmap
 from surfmnet.fmap.penalties import (
     bijectivity_loss,
+    coupling_loss,
     descriptor_commutativity_loss,
     laplacian_commutativity_loss,
     normalise_channels,
     normalised_evals,
     orthogonality_loss,
 )
+from surfmnet.networks.diffusionnet import DiffusionNet, ShapeOperators
 from surfmnet.networks.resmlp import _ACTIVATIONS, DescriptorNet
 
 logger = logging.getLogger(__name__)
@@ -39,16 +42,29 @@ _E4_SCALES = ("full", "authors")
 #: (``normalised``: scale-free, the same meaning at every K)
 _E3_EVALS = ("raw", "normalised")
 
+#: the feature network: the paper's per-vertex residual MLP, or DiffusionNet (Sharp et al. 2022)
+BACKBONES = ("resmlp", "diffusion")
+
 @dataclass
 class SurfmnetConfig:
     """Hyper-parameters of SURFMNet (defaults: the paper, Sec. 5).
 
     Attributes
     ----------
+    backbone : str
+        ``"resmlp"`` (the paper's network) or ``"diffusion"`` (DiffusionNet), see ``BACKBONES``.
     in_dim : int
-        Descriptor width D (352 for SHOT). The network keeps this width throughout.
+        Input descriptor width D (352 for SHOT). The residual MLP keeps this width throughout.
     n_blocks : int
-        Number of residual blocks (7, as FMNet), no dimensionality reduction.
+        Number of residual blocks (7, as FMNet; DiffusionNet's paper uses 4).
+    width, out_dim : int
+        DiffusionNet only: width of its blocks and of its output features (paper: 128).
+    diffusion_k : int
+        DiffusionNet only: eigenpairs of its learned diffusion (paper: 128), independent of the
+        functional maps' ``k_eig``.
+    coupling_weight, coupling_tau : float
+        Weight (0: off, as SURFMNet) and softmax temperature of the spatial-spectral coupling
+        term, see :func:`surfmnet.fmap.penalties.coupling_loss`.
     activation : str
         ``"elu"`` -- the paper's text (FMNet: residual FC layers with ELUs), no normalisation;
         ``"relu_bn"`` -- the authors' released code: FC-BN-ReLU-FC-BN, skip, ReLU.
@@ -87,8 +103,14 @@ class SurfmnetConfig:
         RMS one, which is where float32 least squares stops being meaningful anyway.
     """
 
+    backbone: str = "resmlp"
     in_dim: int = 352
     n_blocks: int = 7
+    width: int = 128
+    out_dim: int = 128
+    diffusion_k: int = 128
+    coupling_weight: float = 0.0
+    coupling_tau: float = 0.07
     activation: str = "elu"
     bn_running_stats: bool = False
     k_eig: int = 120
@@ -121,11 +143,24 @@ class SurfmnetConfig:
             raise ValueError(f"e3_evals must be one of {_E3_EVALS}, got {self.e3_evals!r}")
         self.e4_normalise = bool(self.e4_normalise)
         self.zero_init = bool(self.zero_init)
+        if self.backbone not in BACKBONES:
+            raise ValueError(f"backbone must be one of {BACKBONES}, got {self.backbone!r}")
+        if min(self.width, self.out_dim, self.diffusion_k) < 1:
+            raise ValueError("width, out_dim and diffusion_k must be positive")
+        if self.coupling_weight < 0 or self.coupling_tau <= 0:
+            raise ValueError("coupling_weight must be >= 0 and coupling_tau > 0")
+        if self.backbone == "diffusion" and self.n_samples:
+            raise ValueError("the diffusion backbone trains on whole shapes: set n_samples to 0")
+
+    @property
+    def feature_dim(self) -> int:
+        """Width of the learned features the maps are solved from."""
+        return self.in_dim if self.backbone == "resmlp" else self.out_dim
 
     @property
     def n_e4_channels(self) -> int:
         """Number of descriptor channels used by E4 each step (at least 1)."""
-        return max(1, int(self.e4_fraction * self.in_dim))
+        return max(1, int(self.e4_fraction * self.feature_dim))
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-python (JSON/YAML friendly) dict; tuples become lists."""
@@ -152,6 +187,7 @@ class SurfmnetLoss(nn.Module):
         super().__init__()
         self.weights = config.weights
         self.enabled = config.enabled
+        self.coupling_weight = config.coupling_weight
         if not any(self.enabled):
             raise ValueError("at least one of E1..E4 must be enabled")
 
@@ -168,6 +204,7 @@ class SurfmnetLoss(nn.Module):
         mass_2: Tensor | None = None,
         feats_2: Tensor | None = None,
         channels: Tensor | None = None,
+        coupling: Tensor | None = None,
     ) -> dict[str, Tensor]:
         """Evaluate the penalties.
 
@@ -179,6 +216,8 @@ class SurfmnetLoss(nn.Module):
             Needed for E3.
         evecs_1, mass_1, feats_1, evecs_2, mass_2, feats_2, channels
             Needed for E4, see :func:`descriptor_commutativity_loss`.
+        coupling : (B,) float, optional
+            The coupling term (its weight is applied here), see :func:`coupling_loss`.
 
         Returns
         -------
@@ -201,7 +240,9 @@ class SurfmnetLoss(nn.Module):
                 C_12, C_21, evecs_1, mass_1, feats_1, evecs_2, mass_2, feats_2, channels
             ).mean()
         total = C_12.new_zeros(())
-        for name, w in zip(_TERMS, self.weights):
+        if coupling is not None:
+            out["coupling"] = coupling.mean()
+        for name, w in zip((*_TERMS, "coupling"), (*self.weights, self.coupling_weight)):
             if name in out:
                 out[f"{name}_weighted"] = w * out[name]
                 total = total + out[f"{name}_weighted"]
@@ -219,7 +260,11 @@ class SURFMNet(nn.Module):
     def __init__(self, config: SurfmnetConfig | None = None) -> None:
         super().__init__()
         self.config = config if config is not None else SurfmnetConfig()
-        self.net = DescriptorNet(self.config)
+        c = self.config
+        if c.backbone == "diffusion":
+            self.net: nn.Module = DiffusionNet(c.in_dim, c.width, c.out_dim, c.n_blocks)
+        else:
+            self.net = DescriptorNet(c)
         self.criterion = SurfmnetLoss(self.config)
         #: dtype of the descriptor network's matrix products under autocast (e.g. torch.bfloat16
         #: for training on a CPU with BF16 units); None: full precision. The map layer and the
@@ -234,7 +279,8 @@ class SURFMNet(nn.Module):
         return evecs[..., :K]
 
     def forward(
-        self, feats_1: Tensor, evecs_1: Tensor, mass_1: Tensor, feats_2: Tensor, evecs_2: Tensor, mass_2: Tensor
+        self, feats_1: Tensor, evecs_1: Tensor, mass_1: Tensor, feats_2: Tensor, evecs_2: Tensor, mass_2: Tensor,
+        ops_1: list[ShapeOperators] | None = None, ops_2: list[ShapeOperators] | None = None,
     ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Compute both functional maps from transformed descriptors.
 
@@ -248,40 +294,59 @@ class SURFMNet(nn.Module):
             Vertex areas (on sampled vertices: restricted and rescaled by V/n, see module doc).
         feats_2, evecs_2, mass_2
             Same for shape 2.
+        ops_1, ops_2 : list of B ShapeOperators
+            The diffusion backbone's operators of each shape (its first ``len(mass)`` vertices
+            are the shape, the rest of V is padding).
 
         Returns
         -------
         C_12 : (B, K, K) float
         C_21 : (B, K, K) float
-        T_feats_1 : (B, V1, D) float
-        T_feats_2 : (B, V2, D) float
+        T_feats_1 : (B, V1, F) float, F = ``config.feature_dim``
+        T_feats_2 : (B, V2, F) float
         """
         evecs_1, evecs_2 = self._basis(evecs_1), self._basis(evecs_2)
         _check_spectral(evecs_1, mass_1, feats_1)
         _check_spectral(evecs_2, mass_2, feats_2)
         # Two separate calls, as the authors' code: with relu_bn each shape set gets its own
         # batch statistics (and V1 may differ from V2 at test time).
-        T_1 = self.descriptors(feats_1)  # (B, V1, D)
-        T_2 = self.descriptors(feats_2)  # (B, V2, D)
-        A_1 = project(evecs_1, mass_1, T_1)  # (B, K, D)
-        A_2 = project(evecs_2, mass_2, T_2)  # (B, K, D)
+        T_1 = self.descriptors(feats_1, ops_1)  # (B, V1, F)
+        T_2 = self.descriptors(feats_2, ops_2)  # (B, V2, F)
+        A_1 = project(evecs_1, mass_1, T_1)  # (B, K, F)
+        A_2 = project(evecs_2, mass_2, T_2)  # (B, K, F)
         C_12 = solve_fmap(A_1, A_2, self.config.fmap_eps)  # (B, K, K)
         C_21 = solve_fmap(A_2, A_1, self.config.fmap_eps)  # (B, K, K)
         return C_12, C_21, T_1, T_2
 
-    def descriptors(self, feats: Tensor) -> Tensor:
-        """The network on (B, V, D) descriptors, under autocast when ``autocast_dtype`` is set."""
+    def descriptors(self, feats: Tensor, ops: list[ShapeOperators] | None = None) -> Tensor:
+        """The network on (B, V, D) descriptors -> (B, V, F), under autocast when
+        ``autocast_dtype`` is set. The diffusion backbone needs each shape's ``ops``."""
         if self.autocast_dtype is None:
-            return self.net(feats)
+            return self._features(feats, ops)
         with torch.autocast(feats.device.type, dtype=self.autocast_dtype):
-            out = self.net(feats)
+            out = self._features(feats, ops)
         return out.to(feats.dtype)
+
+    def _features(self, feats: Tensor, ops: list[ShapeOperators] | None) -> Tensor:
+        if self.config.backbone == "resmlp":
+            return self.net(feats)
+        if ops is None or len(ops) != feats.shape[0]:
+            raise ValueError("the diffusion backbone needs one ShapeOperators per batch item")
+        if feats.ndim != 3 or feats.shape[-1] != self.config.in_dim:
+            raise ValueError(f"feats must be (B, V, {self.config.in_dim}), got {tuple(feats.shape)}")
+        V = feats.shape[1]
+        out = []
+        for b, shape_ops in enumerate(ops):
+            n = shape_ops.mass.shape[0]
+            T = self.net(feats[b, :n], shape_ops)  # (n, F)
+            out.append(nn.functional.pad(T, (0, 0, 0, V - n)))  # padding rows stay zero
+        return torch.stack(out)
 
     def sample_channels(
         self, batch_size: int, generator: torch.Generator | None = None, device: torch.device | str | None = None
     ) -> Tensor:
         """Random E4 channels, without replacement, independently per batch item: (B, C) int64."""
-        D, C = self.config.in_dim, self.config.n_e4_channels
+        D, C = self.config.feature_dim, self.config.n_e4_channels
         rand_device = generator.device if generator is not None else device
         return torch.rand(batch_size, D, generator=generator, device=rand_device).argsort(dim=1)[:, :C].to(device)
 
@@ -306,9 +371,13 @@ class SURFMNet(nn.Module):
         """
         K = self.config.k_eig
         C_12, C_21, T_1, T_2 = self(
-            batch["feats_1"], batch["evecs_1"], batch["mass_1"], batch["feats_2"], batch["evecs_2"], batch["mass_2"]
+            batch["feats_1"], batch["evecs_1"], batch["mass_1"], batch["feats_2"], batch["evecs_2"], batch["mass_2"],
+            batch.get("ops_1"), batch.get("ops_2"),
         )
         kw: dict[str, Any] = {}
+        if self.config.coupling_weight > 0:
+            kw["coupling"] = coupling_loss(C_12, C_21, T_1, T_2, self._basis(batch["evecs_1"]), batch["mass_1"],
+                                           self._basis(batch["evecs_2"]), batch["mass_2"], self.config.coupling_tau)
         if self.config.enabled[2]:
             evals_1, evals_2 = batch["evals_1"][:, :K], batch["evals_2"][:, :K]
             if self.config.e3_evals == "normalised":

@@ -19,10 +19,11 @@ import numpy as np
 import torch
 
 from surfmnet.atomic import atomic_path
-from surfmnet.cache import read_cache
+from surfmnet.cache import read_cache, read_operators
 from surfmnet.errors import InputError
 from surfmnet.fmap.layer import subsample_vertices
 from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
+from surfmnet.networks.diffusionnet import ShapeOperators, sparse_tensor
 
 logger = logging.getLogger(__name__)
 
@@ -69,11 +70,13 @@ class ShapeTensors:
     mass: torch.Tensor
     evals: torch.Tensor
     params: dict = field(default_factory=dict)  # preprocessing parameters of the cache
+    ops: ShapeOperators | None = None  # the diffusion backbone's operators
 
 
 #: model fields a workflow ``model`` section, a preset or a study override may set
-MODEL_KEYS = ("n_blocks", "activation", "k_eig", "weights", "enabled", "e4_fraction", "e4_scale", "e4_normalise",
-              "e3_evals", "zero_init")
+MODEL_KEYS = ("backbone", "n_blocks", "activation", "k_eig", "weights", "enabled", "e4_fraction", "e4_scale",
+              "e4_normalise", "e3_evals", "zero_init", "width", "out_dim", "diffusion_k", "coupling_weight",
+              "coupling_tau")
 #: schedule fields of a preset (and of study overrides)
 SCHEDULE_KEYS = ("batch_size", "n_steps", "lr", "n_samples", "checkpoint_every", "precision", "max_seconds",
                  "grad_norm_every")
@@ -127,21 +130,49 @@ def describe_device(device: torch.device) -> str:
 
 
 def load_shapes(cache_paths: Sequence[str | os.PathLike], k: int, descriptor: str, in_dim: int,
-                device: torch.device) -> list[ShapeTensors]:
-    """Read caches and move the training inputs to ``device`` as float32."""
+                device: torch.device, operator_paths: Sequence[str | os.PathLike] | None = None,
+                diffusion_k: int = 0) -> list[ShapeTensors]:
+    """Read caches and move the training inputs to ``device`` as float32.
+
+    With ``operator_paths`` (one per cache, the diffusion backbone), each shape also gets its
+    :class:`ShapeOperators` with ``diffusion_k`` eigenpairs.
+    """
+    if operator_paths is not None and len(operator_paths) != len(cache_paths):
+        raise ValueError(f"{len(operator_paths)} operator files for {len(cache_paths)} caches")
     shapes = []
-    for path in cache_paths:
-        data, attrs = read_cache(path, names=["mass", "evals", "evecs", descriptor], k=k,
+    for index, path in enumerate(cache_paths):
+        data, attrs = read_cache(path, names=["mass", "evals", "evecs", descriptor], k=max(k, diffusion_k),
                                  descriptor=descriptor, descriptor_dim=in_dim)
         to = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32), device=device)  # noqa: E731
-        shapes.append(ShapeTensors(name=str(attrs.get("shape", Path(path).stem)), feats=to(data[descriptor]),
-                                   evecs=to(data["evecs"]), mass=to(data["mass"]), evals=to(data["evals"]),
-                                   params=dict(attrs.get("params", {}))))
+        shape = ShapeTensors(name=str(attrs.get("shape", Path(path).stem)), feats=to(data[descriptor]),
+                             evecs=to(data["evecs"]), mass=to(data["mass"]), evals=to(data["evals"]),
+                             params=dict(attrs.get("params", {})))
+        if operator_paths is not None:
+            shape.ops = shape_operators(data, operator_paths[index], diffusion_k, device)
+        shapes.append(shape)
     return shapes
 
 
+def shape_operators(data: dict[str, np.ndarray], operator_path: str | os.PathLike, diffusion_k: int,
+                    device: torch.device | str) -> ShapeOperators:
+    """The diffusion backbone's operators from a cache's arrays and its operators file."""
+    grad_x, grad_y = read_operators(operator_path, n_verts=len(data["mass"]))
+    to = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32), device=device)  # noqa: E731
+    return ShapeOperators(mass=to(data["mass"]), evals=to(data["evals"][:diffusion_k]),
+                          evecs=to(data["evecs"][:, :diffusion_k]), grad_x=sparse_tensor(grad_x, device),
+                          grad_y=sparse_tensor(grad_y, device))
+
+
+def random_rotations(n: int, generator: torch.Generator) -> torch.Tensor:
+    """(n, 3, 3) rotations drawn uniformly from SO(3) (QR of Gaussian matrices, signs fixed)."""
+    q, r = torch.linalg.qr(torch.randn(n, 3, 3, generator=generator, dtype=torch.float64))
+    q = q * torch.sign(torch.diagonal(r, dim1=1, dim2=2))[:, None, :]
+    q[torch.linalg.det(q) < 0, :, 0] *= -1  # reflections -> rotations
+    return q
+
+
 def sample_batch(shapes: Sequence[ShapeTensors], batch_size: int, n_samples: int,
-                 generator: torch.Generator) -> dict[str, torch.Tensor]:
+                 generator: torch.Generator, rotate: bool = False) -> dict[str, Any]:
     """A batch of random pairs of distinct shapes with independently sub-sampled vertices.
 
     ``n_samples`` vertices of each shape (capped by the smallest shape), or, with
@@ -151,7 +182,9 @@ def sample_batch(shapes: Sequence[ShapeTensors], batch_size: int, n_samples: int
 
     Returns feats_i (B,n,D), evecs_i (B,n,K), mass_i (B,n) (rescaled, see
     :func:`surfmnet.fmap.layer.subsample_vertices`), evals_i (B,K) and sample_fraction_i (B,)
-    (n / V, 1 for whole shapes) for i = 1, 2.
+    (n / V, 1 for whole shapes) for i = 1, 2; and ``ops_i`` (lists of B :class:`ShapeOperators`)
+    when the shapes carry operators. ``rotate``: each shape's (xyz) descriptors are rotated by a
+    random rotation (augmentation of an extrinsic input).
     """
     n_shapes = len(shapes)
     n = min(n_samples, min(len(s.mass) for s in shapes)) if n_samples else 0
@@ -175,7 +208,18 @@ def sample_batch(shapes: Sequence[ShapeTensors], batch_size: int, n_samples: int
             batch[f"mass_{side}"].append(mass)
             batch[f"evals_{side}"].append(s.evals)
             batch[f"sample_fraction_{side}"].append(s.mass.new_tensor(len(mass) / len(s.mass)))
-    return {k: _stack_padded(v) for k, v in batch.items()}
+    stacked: dict[str, Any] = {k: _stack_padded(v) for k, v in batch.items()}
+    if rotate:
+        for side in ("1", "2"):
+            feats = stacked[f"feats_{side}"]
+            if feats.shape[-1] != 3:
+                raise ValueError(f"rotation augmentation needs xyz inputs (width 3), got width {feats.shape[-1]}")
+            R = random_rotations(feats.shape[0], generator).to(feats)
+            stacked[f"feats_{side}"] = feats @ R.transpose(1, 2)
+    if all(s.ops is not None for s in shapes):
+        stacked["ops_1"] = [shapes[i].ops for i in first.tolist()]
+        stacked["ops_2"] = [shapes[i].ops for i in second.tolist()]
+    return stacked
 
 
 def _stack_padded(tensors: Sequence[torch.Tensor]) -> torch.Tensor:
@@ -285,9 +329,10 @@ def log_rows_up_to(log_csv: Path, step: int) -> list[list[str]]:
 
 
 def setup_training(cache_paths: Sequence[str | os.PathLike], model_config: SurfmnetConfig,
-                   train_config: TrainConfig) -> tuple[SURFMNet, list[ShapeTensors], torch.optim.Optimizer,
-                                                       torch.Generator, torch.device]:
-    """Seeded model, shapes, optimizer and random stream for a training run on ``cache_paths``.
+                   train_config: TrainConfig, operator_paths: Sequence[str | os.PathLike] | None = None,
+                   ) -> tuple[SURFMNet, list[ShapeTensors], torch.optim.Optimizer, torch.Generator, torch.device]:
+    """Seeded model, shapes, optimizer and random stream for a training run on ``cache_paths``
+    (and, for the diffusion backbone, their ``operator_paths``).
 
     The network keeps the caches' descriptor width (352 for SHOT with 11 bins, ``n_energies``
     for WKS, ...) and ``train_config.n_samples``; the rest of ``model_config`` is used as given.
@@ -300,8 +345,13 @@ def setup_training(cache_paths: Sequence[str | os.PathLike], model_config: Surfm
     width = read_cache(cache_paths[0], names=[train_config.descriptor])[0][train_config.descriptor].shape[1]
     model_config = SurfmnetConfig.from_dict({**model_config.to_dict(), "n_samples": train_config.n_samples,
                                              "in_dim": int(width)})
+    diffusion = model_config.backbone == "diffusion"
+    if diffusion and operator_paths is None:
+        raise ValueError("the diffusion backbone needs each shape's operators (the operators rule)")
     model = SURFMNet(model_config).to(device)
-    shapes = load_shapes(cache_paths, model_config.k_eig, train_config.descriptor, model_config.in_dim, device)
+    shapes = load_shapes(cache_paths, model_config.k_eig, train_config.descriptor, model_config.in_dim, device,
+                         operator_paths=operator_paths if diffusion else None,
+                         diffusion_k=model_config.diffusion_k if diffusion else 0)
     optimizer = torch.optim.Adam(model.parameters(), lr=train_config.lr)
     generator = torch.Generator().manual_seed(train_config.seed)
     return model, shapes, optimizer, generator, device
@@ -401,8 +451,9 @@ def run_steps(step_loss: Callable[[int], dict[str, torch.Tensor]], model: SURFMN
 def train(cache_paths: Sequence[str | os.PathLike], model_out: str | os.PathLike, log_csv: str | os.PathLike,
           model_config: SurfmnetConfig, train_config: TrainConfig, resume_path: str | os.PathLike | None = None,
           progress: bool = True, snapshot_dir: str | os.PathLike | None = None,
-          snapshot_every: int = 0, snapshot_seconds: float = 0.0) -> dict[str, Any]:
-    """Train SURFMNet without ground truth and write the final checkpoint.
+          snapshot_every: int = 0, snapshot_seconds: float = 0.0,
+          operator_paths: Sequence[str | os.PathLike] | None = None) -> dict[str, Any]:
+    """Train SURFMNet (either backbone) without ground truth and write the final checkpoint.
 
     Parameters
     ----------
@@ -414,21 +465,26 @@ def train(cache_paths: Sequence[str | os.PathLike], model_out: str | os.PathLike
     snapshot_dir, snapshot_every, snapshot_seconds : also keep ``snapshot_dir/step_<n>.pt`` every
         ``snapshot_every`` steps (the loss/error correlation study) or every ``snapshot_seconds`` of
         training (the training study's convergence curves)
+    operator_paths : the diffusion backbone's operator files, one per cache
 
     Returns
     -------
     dict with ``seconds``, ``seconds_per_step``, ``final`` (last terms), ``device``.
     """
-    model, shapes, optimizer, generator, device = setup_training(cache_paths, model_config, train_config)
+    model, shapes, optimizer, generator, device = setup_training(cache_paths, model_config, train_config,
+                                                                 operator_paths)
     model.autocast_dtype = PRECISIONS[train_config.precision]
     terms = [f"E{i + 1}" for i, on in enumerate(model.config.enabled) if on]
+    if model.config.coupling_weight > 0:
+        terms.append("coupling")
+    rotate = train_config.descriptor == "xyz"  # an extrinsic input learns rotation invariance from data
     weighted = [f"{t}_weighted" for t in terms]
     grad_columns = [f"grad_{t}" for t in terms] if train_config.grad_norm_every else []
     logger.info("training on %d shapes, %s, device %s, %s", len(shapes), train_config.preset, device,
                 train_config.precision)
 
     def step_loss(step: int) -> dict[str, torch.Tensor]:
-        batch = sample_batch(shapes, train_config.batch_size, train_config.n_samples, generator)
+        batch = sample_batch(shapes, train_config.batch_size, train_config.n_samples, generator, rotate=rotate)
         out = model.loss(batch, generator=generator)
         if train_config.grad_norm_every and (step % train_config.grad_norm_every == 0 or step == 1):
             out.update(term_gradient_norms(model.net, out, terms))

@@ -21,6 +21,11 @@ def named_preset(config: Mapping[str, Any], name: str, key: str) -> dict[str, An
     return dict(config["presets"][name], name=name)
 
 
+def diffusion_fields(config: Mapping[str, Any]) -> dict[str, Any]:
+    """Model fields of the DiffusionNet methods: ``model`` overridden by ``diffusion.model``."""
+    return {**config["model"], **config["diffusion"]["model"]}
+
+
 def basis_sizes(config: Mapping[str, Any], preset: Mapping[str, Any], stored: int,
                 dataset: str | None = None, studies: bool = False) -> dict[str, int]:
     """Every basis size a dataset's run uses, resolved in one place.
@@ -38,7 +43,8 @@ def basis_sizes(config: Mapping[str, Any], preset: Mapping[str, Any], stored: in
     dict with ``stored``; ``model`` (the network's K: ``presets.<name>.k_eig``, else
     ``model.k_eig``); ``fmap`` (Fmap Basic / Fmap Ours Opt: ``evaluate.fmap_k``, else the
     model's K); ``zoomout`` (ZoomOut's final K: ``evaluate.zoomout.k_final`` clamped to what is
-    stored); with ``studies``, ``studies`` (the largest of ``studies.k_values``).
+    stored); ``diffusion_fmap`` and ``diffusion`` (the DiffusionNet methods' map basis and
+    diffusion basis); with ``studies``, ``studies`` (the largest of ``studies.k_values``).
 
     Raises
     ------
@@ -52,6 +58,11 @@ def basis_sizes(config: Mapping[str, Any], preset: Mapping[str, Any], stored: in
     sizes["fmap"] = int(fmap_k) if fmap_k else sizes["model"]
     sizes["zoomout"] = min(int(config["evaluate"]["zoomout"]["k_final"]), sizes["stored"])
     checks = [("model", model_key), ("fmap", "evaluate.fmap_k")]
+    diffusion = diffusion_fields(config)
+    diffusion_preset = config["presets"].get(config["diffusion"]["preset"], {})
+    sizes["diffusion_fmap"] = int(diffusion_preset.get("k_eig", diffusion["k_eig"]))
+    sizes["diffusion"] = int(diffusion_preset.get("diffusion_k", diffusion["diffusion_k"]))
+    checks += [("diffusion_fmap", "diffusion.model.k_eig"), ("diffusion", "diffusion.model.diffusion_k")]
     if studies:
         sizes["studies"] = max(config["studies"]["k_values"], default=sizes["model"])
         checks.append(("studies", "studies.k_values"))
@@ -74,6 +85,7 @@ def check_methods(methods: list[str], key: str) -> None:
 def check_config(config: Mapping[str, Any]) -> None:
     """What the schema cannot check: references between keys and method names."""
     named_preset(config, config["train"]["preset"], "train.preset")
+    named_preset(config, config["diffusion"]["preset"], "diffusion.preset")
     if config["studies"].get("preset"):
         named_preset(config, config["studies"]["preset"], "studies.preset")
     for name, entry in config.get("datasets", {}).items():

@@ -121,6 +121,24 @@ def build_cache(mesh_h5: str | os.PathLike, spectral_h5: str | os.PathLike, out_
     return {"seconds": seconds, **timings}
 
 
+def build_operators(cache_h5: str | os.PathLike, out_path: str | os.PathLike) -> dict[str, Any]:
+    """The diffusion backbone's operators (tangent frames, gradient operators) of a cached shape,
+    written beside the cache (which stays as it is, readable by every older reader)."""
+    from surfmnet.cache import write_operators
+    from surfmnet.geometry.operators import gradient_operators, tangent_frames
+
+    t0 = time.perf_counter()
+    data, attrs = read_h5(cache_h5, ["verts", "faces"])
+    verts, faces = data["verts"].astype(np.float64), data["faces"].astype(np.int64)
+    frames = tangent_frames(verts, faces)
+    grad_x, grad_y = gradient_operators(verts, faces, frames)
+    write_operators(out_path, grad_x, grad_y, frames, {"shape": attrs.get("shape", Path(cache_h5).stem)})
+    seconds = time.perf_counter() - t0
+    logger.info("%s: operators for %d vertices, %d gradient entries (%.2fs)", attrs.get("shape"), len(verts),
+                grad_x.nnz, seconds)
+    return {"seconds": seconds}
+
+
 def compute_geodesics(mesh_h5: str | os.PathLike, out_path: str | os.PathLike, *, method: str = "heat") -> dict[str, Any]:
     """All-pairs geodesic distances on the normalised mesh (units of sqrt(area) = 1), float32."""
     from surfmnet.geometry.geodesics import geodesic_distances

@@ -14,7 +14,7 @@ sys.path.insert(0, str(Path(workflow.basedir).parent))
 from surfmnet.workflow.codeversion import code_version  # noqa: E402
 from surfmnet.workflow.datasets import NAME_PATTERN, resolve_datasets  # noqa: E402
 from surfmnet.methods.names import METHOD_PATTERN, parse_method  # noqa: E402
-from surfmnet.workflow.settings import basis_sizes, check_config, named_preset  # noqa: E402
+from surfmnet.workflow.settings import basis_sizes, check_config, diffusion_fields, named_preset  # noqa: E402
 from surfmnet.evaluation.studies import ABLATION_VARIANTS, describe_schedule, variant_slug  # noqa: E402
 
 check_config(config)
@@ -82,6 +82,43 @@ def training_caches(wildcards, setting):
     ds = dataset_of(wildcards)
     source = DATASETS[ds.train_from] if ds.train_from else ds
     return cache_files(source.name, source.shapes_for(setting))
+
+
+def training_operators(wildcards, setting):
+    """DiffusionNet operator files of the shapes a model trains on (as training_caches)."""
+    ds = dataset_of(wildcards)
+    source = DATASETS[ds.train_from] if ds.train_from else ds
+    return operator_files(source.name, source.shapes_for(setting))
+
+
+def operator_files(dataset, shapes):
+    return [f"results/operators/{dataset}/{s}.h5" for s in shapes]
+
+
+def operator_input(wildcards):
+    """Operator files of the test shapes, for methods with the diffusion backbone (the
+    diffusion_* methods, and surfmnet_* when `model.backbone` is diffusion)."""
+    spec = parse_method(wildcards.method)
+    diffusion = spec["backbone"] == "diffusion" or (
+        spec["base"].startswith("surfmnet")
+        and preset(wildcards).get("backbone", config["model"]["backbone"]) == "diffusion"
+    )
+    if not diffusion:
+        return []
+    return operator_files(wildcards.dataset, dataset_of(wildcards).test)
+
+
+def diffusion_model():
+    """Model fields of the diffusion backbone: the `model` section overridden by `diffusion.model`."""
+    return diffusion_fields(config)
+
+
+def surfmnet_operators(wildcards):
+    """Operator files `train` needs: its training shapes' when `model.backbone` (or the
+    preset's) is diffusion, else none."""
+    if preset(wildcards).get("backbone", config["model"]["backbone"]) != "diffusion":
+        return []
+    return training_operators(wildcards, wildcards.setting)
 
 
 def cache_files(dataset, shapes):

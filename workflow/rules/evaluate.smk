@@ -6,6 +6,7 @@ rule evaluate:
         model=model_input,
         caches=lambda w: cache_files(w.dataset, dataset_of(w).test),
         geodesics=lambda w: geodesic_files(w.dataset, evaluated_shapes(dataset_of(w))),
+        operators=operator_input,
     output:
         directory("results/eval/{dataset}/{method}"),
     log:

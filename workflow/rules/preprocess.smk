@@ -82,6 +82,25 @@ rule cache:
         "../scripts/cache.py"
 
 
+rule operators:
+    """DiffusionNet's tangent frames and gradient operators, beside the cache; built only for
+    shapes a diffusion method trains or tests on."""
+    input:
+        "results/cache/{dataset}/{shape}.h5",
+    output:
+        "results/operators/{dataset}/{shape}.h5",
+    log:
+        "logs/{dataset}/operators/{shape}.log",
+    benchmark:
+        "results/benchmarks/{dataset}/operators/{shape}.tsv"
+    conda:
+        "../envs/surfmnet.yaml"
+    params:
+        code=code("operators"),
+    script:
+        "../scripts/operators.py"
+
+
 rule geodesics:
     input:
         "results/mesh/{dataset}/{shape}.h5",

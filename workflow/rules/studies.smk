@@ -9,7 +9,7 @@
 
 use rule train as train_variant with:
     input:
-        lambda w: cache_files(w.dataset, dataset_of(w).train),
+        caches=lambda w: cache_files(w.dataset, dataset_of(w).train),
     output:
         model="results/studies/{dataset}/{study}/{variant}/model.pt",
         log_csv="results/studies/{dataset}/{study}/{variant}/train.csv",

@@ -1,10 +1,11 @@
 # Unsupervised training: `sub` optimises on the train split, `all` on every shape.
-# Neither reads ground truth. An interrupted run resumes from results/models/<d>/resume_<setting>.pt
+# Neither reads ground truth. `train_diffusion`: the same losses on DiffusionNet features. An interrupted run resumes from results/models/<d>/resume_<setting>.pt
 
 
 rule train:
     input:
-        lambda w: training_caches(w, w.setting),
+        caches=lambda w: training_caches(w, w.setting),
+        operators=surfmnet_operators,
     output:
         model="results/models/{dataset}/surfmnet_{setting}.pt",
         log_csv="results/models/{dataset}/surfmnet_{setting}.csv",
@@ -27,6 +28,27 @@ rule train:
         resume="results/models/{dataset}/resume_{setting}.pt",
     script:
         "../scripts/train.py"
+
+
+use rule train as train_diffusion with:
+    input:
+        caches=lambda w: training_caches(w, w.setting),
+        operators=lambda w: training_operators(w, w.setting),
+    output:
+        model="results/models/{dataset}/diffusion_{setting}.pt",
+        log_csv="results/models/{dataset}/diffusion_{setting}.csv",
+    log:
+        "logs/{dataset}/train/diffusion_{setting}.log",
+    benchmark:
+        "results/benchmarks/{dataset}/train/diffusion_{setting}.tsv"
+    params:
+        code=code("train"),
+        model=diffusion_model(),
+        preset=lambda w: named_preset(config, config["diffusion"]["preset"], "diffusion.preset"),
+        seed=config["train"]["seed"],
+        descriptor=config["diffusion"]["descriptor"],
+        device=config["train"]["device"],
+        resume="results/models/{dataset}/resume_diffusion_{setting}.pt",
 
 
 rule train_fmnet:

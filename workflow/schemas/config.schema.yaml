@@ -50,6 +50,17 @@ $defs:
       enum: [raw, normalised]
       description: E3 on the stored eigenvalues (raw, the paper) or on lambda / lambda_K per shape
     zero_init: {type: boolean, description: each residual branch starts at zero (the network starts as the identity)}
+    backbone:
+      enum: [resmlp, diffusion]
+      description: the feature network, the paper's residual MLP or DiffusionNet (Sharp et al. 2022)
+    width: {type: integer, minimum: 1, description: "DiffusionNet: width of its blocks"}
+    out_dim: {type: integer, minimum: 1, description: "DiffusionNet: width of its output features"}
+    diffusion_k: {type: integer, minimum: 2, description: "DiffusionNet: eigenpairs of its learned diffusion"}
+    coupling_weight:
+      type: number
+      minimum: 0
+      description: weight of the spatial-spectral coupling term (soft point maps vs solved maps; 0 - off)
+    coupling_tau: {type: number, exclusiveMinimum: 0, description: softmax temperature of the coupling term}
 properties:
   default_datasets:
     description: datasets `snakemake --cores 2` (no target) builds results/<d> for
@@ -104,7 +115,10 @@ properties:
     properties:
       preset: {type: string, default: cpu, description: the schedule (a key of `presets`)}
       seed: {type: integer, default: 0}
-      descriptor: {enum: [shot, wks, hks], default: shot, description: input descriptors of the network}
+      descriptor:
+        enum: [shot, wks, hks, xyz]
+        default: shot
+        description: "input descriptors of the network (xyz: centred coordinates, randomly rotated in training)"
       device: {enum: [auto, cpu, cuda], default: auto, description: "auto: CUDA when available"}
   presets:
     description: training schedules by name; each may also override any `model` field
@@ -144,6 +158,12 @@ properties:
         e4_normalise: {$ref: "#/$defs/model_fields/e4_normalise"}
         e3_evals: {$ref: "#/$defs/model_fields/e3_evals"}
         zero_init: {$ref: "#/$defs/model_fields/zero_init"}
+        backbone: {$ref: "#/$defs/model_fields/backbone"}
+        width: {$ref: "#/$defs/model_fields/width"}
+        out_dim: {$ref: "#/$defs/model_fields/out_dim"}
+        diffusion_k: {$ref: "#/$defs/model_fields/diffusion_k"}
+        coupling_weight: {$ref: "#/$defs/model_fields/coupling_weight"}
+        coupling_tau: {$ref: "#/$defs/model_fields/coupling_tau"}
   model:
     description: the SURFMNet network and loss (the `paper` reading by default)
     type: object
@@ -160,6 +180,43 @@ properties:
       e4_normalise: {$ref: "#/$defs/model_fields/e4_normalise", default: false}
       e3_evals: {$ref: "#/$defs/model_fields/e3_evals", default: raw}
       zero_init: {$ref: "#/$defs/model_fields/zero_init", default: false}
+      backbone: {$ref: "#/$defs/model_fields/backbone", default: resmlp}
+      width: {$ref: "#/$defs/model_fields/width", default: 128}
+      out_dim: {$ref: "#/$defs/model_fields/out_dim", default: 128}
+      diffusion_k: {$ref: "#/$defs/model_fields/diffusion_k", default: 128}
+      coupling_weight: {$ref: "#/$defs/model_fields/coupling_weight", default: 0.0}
+      coupling_tau: {$ref: "#/$defs/model_fields/coupling_tau", default: 0.07}
+  diffusion:
+    description: >
+      the DiffusionNet methods (diffusion_sub, diffusion_all): SURFMNet's losses on DiffusionNet
+      features; `model` overrides the `model` section for them
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      descriptor:
+        enum: [shot, wks, hks, xyz]
+        default: wks
+        description: "input of the network (xyz: centred coordinates, randomly rotated in training)"
+      preset: {type: string, default: diffusion_cpu, description: the schedule (a key of `presets`)}
+      model:
+        type: object
+        additionalProperties: false
+        default: {backbone: diffusion, n_blocks: 4}
+        properties:
+          n_blocks: {$ref: "#/$defs/model_fields/n_blocks"}
+          k_eig: {$ref: "#/$defs/model_fields/k_eig"}
+          weights: {$ref: "#/$defs/model_fields/weights"}
+          enabled: {$ref: "#/$defs/model_fields/enabled"}
+          e4_fraction: {$ref: "#/$defs/model_fields/e4_fraction"}
+          e4_normalise: {$ref: "#/$defs/model_fields/e4_normalise"}
+          e3_evals: {$ref: "#/$defs/model_fields/e3_evals"}
+          backbone: {$ref: "#/$defs/model_fields/backbone"}
+          width: {$ref: "#/$defs/model_fields/width"}
+          out_dim: {$ref: "#/$defs/model_fields/out_dim"}
+          diffusion_k: {$ref: "#/$defs/model_fields/diffusion_k"}
+          coupling_weight: {$ref: "#/$defs/model_fields/coupling_weight"}
+          coupling_tau: {$ref: "#/$defs/model_fields/coupling_tau"}
   evaluate:
     type: object
     additionalProperties: false

@@ -16,6 +16,8 @@ snapshots = p.get("snapshots", {}) or {}
 snapshot_dir = snakemake.output.get("snapshots")
 if snapshot_dir:
     Path(snapshot_dir).mkdir(parents=True, exist_ok=True)
-run_rule(snakemake, train, list(snakemake.input), snakemake.output.model, snakemake.output.log_csv,
+operators = list(snakemake.input.get("operators", None) or []) or None  # the diffusion backbone's
+run_rule(snakemake, train, list(snakemake.input.caches), snakemake.output.model, snakemake.output.log_csv,
          model_config, train_config, resume_path=p.resume, snapshot_dir=snapshot_dir,
-         snapshot_every=snapshots.get("every", 0), snapshot_seconds=snapshots.get("seconds", 0.0))
+         snapshot_every=snapshots.get("every", 0), snapshot_seconds=snapshots.get("seconds", 0.0),
+         operator_paths=operators)

@@ -1,0 +1,122 @@
+"""DiffusionNet (Sharp et al., TOG 2022), written from the paper: per-vertex MLPs, learned
+per-channel heat diffusion in the Laplacian eigenbasis, and rotation-invariant spatial-gradient
+features in per-vertex tangent frames. Choices and derivations: ``docs/design/diffusionnet.md``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn as nn
+from torch import Tensor
+
+
+@dataclass
+class ShapeOperators:
+    """What DiffusionNet needs of one shape, on the training device (float32).
+
+    mass (V,), evals (K,), evecs (V, K) for diffusion; grad_x, grad_y (V, V) sparse COO, the
+    gradient's coordinates in each vertex's tangent frame.
+    """
+
+    mass: Tensor
+    evals: Tensor
+    evecs: Tensor
+    grad_x: Tensor
+    grad_y: Tensor
+
+    def to(self, device: torch.device | str) -> ShapeOperators:
+        return ShapeOperators(*(t.to(device) for t in (self.mass, self.evals, self.evecs, self.grad_x, self.grad_y)))
+
+
+class LearnedTimeDiffusion(nn.Module):
+    """Heat diffusion of each channel for its own learned time, in the spectral basis.
+
+    ``x_t = Phi diag(exp(-lambda t_c)) Phi^T M x``: (V, C) -> (V, C). Times start at 0 (the
+    identity) and are clamped to be non-negative.
+    """
+
+    def __init__(self, width: int) -> None:
+        super().__init__()
+        self.time = nn.Parameter(torch.zeros(width))
+
+    def forward(self, x: Tensor, ops: ShapeOperators) -> Tensor:
+        t = torch.clamp(self.time, min=1e-8)
+        coefs = ops.evecs.T @ (ops.mass[:, None] * x)  # (K, C)
+        coefs = coefs * torch.exp(-ops.evals[:, None] * t[None, :])  # (K, C)
+        return ops.evecs @ coefs  # (V, C)
+
+
+class SpatialGradientFeatures(nn.Module):
+    """Scalar features from the tangent gradients of each channel: ``tanh(Re(conj(g) * (A g)))``.
+
+    ``g = grad_x x + i grad_y x`` is each channel's gradient as a complex number in the vertex
+    frame; ``A`` is a learned complex-linear map across channels. Rotating a frame by theta
+    multiplies every ``g`` at that vertex by ``exp(i theta)``, and ``conj(g) A g`` is unchanged:
+    the features do not depend on the choice of tangent frames (the official form; the variant
+    with two real matrices on the real and imaginary parts does).
+    """
+
+    def __init__(self, width: int) -> None:
+        super().__init__()
+        self.A_re = nn.Linear(width, width, bias=False)
+        self.A_im = nn.Linear(width, width, bias=False)
+
+    def forward(self, g_re: Tensor, g_im: Tensor) -> Tensor:
+        b_re = self.A_re(g_re) - self.A_im(g_im)
+        b_im = self.A_re(g_im) + self.A_im(g_re)
+        return torch.tanh(g_re * b_re + g_im * b_im)
+
+
+class DiffusionBlock(nn.Module):
+    """x + MLP([x, diffuse(x), gradient features(diffuse(x))]): (V, C) -> (V, C)."""
+
+    def __init__(self, width: int, dropout: float = 0.0) -> None:
+        super().__init__()
+        self.diffusion = LearnedTimeDiffusion(width)
+        self.gradient_features = SpatialGradientFeatures(width)
+        self.mlp = nn.Sequential(
+            nn.Linear(3 * width, width), nn.ReLU(), nn.Dropout(dropout), nn.Linear(width, width), nn.ReLU(),
+            nn.Dropout(dropout), nn.Linear(width, width),
+        )
+
+    def forward(self, x: Tensor, ops: ShapeOperators) -> Tensor:
+        x_diffused = self.diffusion(x, ops)  # (V, C)
+        g_re = torch.sparse.mm(ops.grad_x, x_diffused)  # (V, C)
+        g_im = torch.sparse.mm(ops.grad_y, x_diffused)  # (V, C)
+        features = torch.cat([x, x_diffused, self.gradient_features(g_re, g_im)], dim=-1)  # (V, 3C)
+        return x + self.mlp(features)
+
+
+class DiffusionNet(nn.Module):
+    """Linear in -> ``n_blocks`` diffusion blocks of ``width`` -> linear out, on one shape.
+
+    Parameters
+    ----------
+    in_dim, width, out_dim, n_blocks : int
+        The paper's defaults: width 128, 4 blocks.
+    """
+
+    def __init__(self, in_dim: int, width: int = 128, out_dim: int = 128, n_blocks: int = 4,
+                 dropout: float = 0.0) -> None:
+        super().__init__()
+        self.first = nn.Linear(in_dim, width)
+        self.blocks = nn.ModuleList(DiffusionBlock(width, dropout) for _ in range(n_blocks))
+        self.last = nn.Linear(width, out_dim)
+
+    def forward(self, feats: Tensor, ops: ShapeOperators) -> Tensor:
+        """feats (V, D) -> (V, out_dim)."""
+        x = self.first(feats)
+        for block in self.blocks:
+            x = block(x, ops)
+        return self.last(x)
+
+
+def sparse_tensor(matrix, device: torch.device | str = "cpu") -> Tensor:
+    """A scipy sparse matrix as a coalesced float32 torch COO tensor."""
+    coo = matrix.tocoo()
+    indices = torch.as_tensor(np.stack([coo.row, coo.col]), dtype=torch.int64)
+    values = torch.as_tensor(coo.data, dtype=torch.float32)
+    return torch.sparse_coo_tensor(indices, values, coo.shape, device=device, check_invariants=False).coalesce()
