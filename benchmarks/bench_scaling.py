@@ -1,11 +1,14 @@
-"""How preprocessing and evaluation grow with vertex count (time and peak memory).
+"""How preprocessing, evaluation and DiffusionNet training grow with vertex count (time, peak memory).
 
     python benchmarks/bench_scaling.py [--mesh ../shared/data/FAUST/off/tr_reg_000.off] [--sizes 5000 10000 20000]
+                                       [--steps prepare eigen operators diffusion_step ...]
 
 Each size is a FAUST mesh remeshed (pymeshlab) to that many vertices; each measurement
 runs in a fresh subprocess so its peak RSS (ru_maxrss) is its own. Steps: mesh preparation,
-eigenbasis (K=120), SHOT, all-pairs geodesics (written to HDF5 as the workflow does),
-and the evaluation of one pair (fmap, p2p, geodesic error from the stored matrix).
+eigenbasis (K=128), SHOT, all-pairs geodesics (written to HDF5 as the workflow does),
+the evaluation of one pair (fmap, p2p, geodesic error from the stored matrix), DiffusionNet's
+operators, and one DiffusionNet training step (the `diffusion` preset's network on WKS, a pair of
+two copies of the shape: median seconds of 5 steps after 2 warm-up steps).
 """
 
 from __future__ import annotations
@@ -37,8 +40,8 @@ STEP = textwrap.dedent("""
         from surfmnet.geometry.spectral import eigenbasis, laplacian
         d, _ = read_h5(f"{work}/mesh.h5", expected_version=None)
         L, M = laplacian(d["verts"], d["faces"])
-        evals, evecs = eigenbasis(L, M, 120)
-        write_h5(f"{work}/spec.h5", {"mass": M, "evecs": evecs})
+        evals, evecs = eigenbasis(L, M, 128)
+        write_h5(f"{work}/spec.h5", {"mass": M, "evals": evals, "evecs": evecs})
     elif step == "shot":
         from surfmnet.geometry.descriptors import shot
         d, _ = read_h5(f"{work}/mesh.h5", expected_version=None)
@@ -62,6 +65,40 @@ STEP = textwrap.dedent("""
         dist = read_h5(f"{work}/geod.h5", ["dist"], expected_version=None)[0]["dist"]
         corres = np.arange(len(p2p))
         geodesic_error(dist, p2p, corres, corres)
+    elif step == "operators":
+        from surfmnet.cache import write_operators
+        from surfmnet.geometry.operators import gradient_operators, tangent_frames
+        d, _ = read_h5(f"{work}/mesh.h5", expected_version=None)
+        frames = tangent_frames(d["verts"], d["faces"])
+        gx, gy = gradient_operators(d["verts"], d["faces"], frames)
+        write_operators(f"{work}/ops.h5", gx, gy, frames, {})
+    elif step == "diffusion_step":
+        import torch
+        from surfmnet.cache import read_operators
+        from surfmnet.geometry.descriptors import wks
+        from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
+        from surfmnet.networks.diffusionnet import ShapeOperators, sparse_tensor
+        torch.set_num_threads(int(sys.argv[5]))
+        s, _ = read_h5(f"{work}/spec.h5", expected_version=None)
+        gx, gy = read_operators(f"{work}/ops.h5")
+        t_ = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32))
+        ops = ShapeOperators(t_(s["mass"]), t_(s["evals"]), t_(s["evecs"]), sparse_tensor(gx), sparse_tensor(gy))
+        feats = t_(wks(s["evals"], s["evecs"], n_energies=100))
+        cfg = SurfmnetConfig(backbone="diffusion", n_blocks=4, in_dim=100, k_eig=30, diffusion_k=128, n_samples=0,
+                             enabled=(True, True, True, False), e3_evals="normalised")
+        model = SURFMNet(cfg)
+        opt = torch.optim.Adam(model.parameters(), 1e-3)
+        batch = {f"{k}_{i}": v for i in "12" for k, v in (("feats", feats[None]), ("evecs", ops.evecs[None]),
+                 ("mass", ops.mass[None]), ("evals", ops.evals[None]), ("ops", [ops]))}
+        times = []
+        for _ in range(7):
+            t0 = time.perf_counter()
+            out = model.loss(batch)
+            opt.zero_grad()
+            out["total"].backward()
+            opt.step()
+            times.append(time.perf_counter() - t0)
+        t = time.perf_counter() - float(np.median(times[2:]))
     seconds = time.perf_counter() - t
     print(json.dumps({"seconds": seconds, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """)
@@ -71,14 +108,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--mesh", default=str(REPO.parent / "shared" / "data" / "FAUST" / "off" / "tr_reg_000.off"))
     parser.add_argument("--sizes", type=int, nargs="+", default=[5000, 10000, 20000])
+    all_steps = ["prepare", "eigen", "shot", "geodesics", "evaluate", "operators", "diffusion_step"]
+    parser.add_argument("--steps", nargs="+", default=all_steps, choices=all_steps,
+                        help="what to measure (each needs the steps its inputs come from, e.g. "
+                        "diffusion_step: prepare eigen operators)")
+    parser.add_argument("--threads", type=int, default=2, help="torch threads of the training step")
     args = parser.parse_args()
-    steps = ["prepare", "eigen", "shot", "geodesics", "evaluate"]
+    steps = args.steps
     print(f"{'vertices':>9} " + " ".join(f"{s + ' s':>12}{'MB':>7}" for s in steps))
     for n in args.sizes:
         with tempfile.TemporaryDirectory() as work:
             cells = []
             for step in steps:
-                proc = subprocess.run([sys.executable, "-c", STEP, step, work, str(n), args.mesh],
+                proc = subprocess.run([sys.executable, "-c", STEP, step, work, str(n), args.mesh, str(args.threads)],
                                       capture_output=True, text=True)
                 if proc.returncode:
                     raise SystemExit(f"{step} at {n} vertices failed:\n{proc.stderr[-2000:]}")

@@ -85,6 +85,12 @@ studies:
   k_values: [20, 30, 50, 80, 100, 120, 150]
   correlation: {snapshot_every: 25}
   texture: {n_pairs: 3, methods: [surfmnet_sub, surfmnet_all, surfmnet_all_zo, fmap_basic]}
+  # results/studies/<d>/protocols.md: this project's protocol and the ULRSSM family's
+  protocols: {methods: [diffusion_sub, surfmnet_sub]}
+  # results/studies/<d>/remeshing.md: <d>'s networks on the same test shapes meshed otherwise
+  remeshing:
+    datasets: [faust_iso12k, faust_adaptive, faust_anisotropic]
+    methods: [diffusion_sub, surfmnet_sub]
   # results/studies/<d>/training.md: variants of the loss conventions, initialisation and schedule,
   # each trained for `seconds` of wall-clock time from `preset` (null: the dataset's) and evaluated
   # on the first `n_pairs` test pairs; each entry overrides model / preset fields
@@ -126,6 +132,26 @@ datasets:
   scape_remeshed:
     ground_truth: vts
     split: {train: [0, 51], test: [51, 72]}
+  # FAUST test shapes meshed three other ways (ground truth carried), matched by the networks trained on
+  # faust_remeshed: results/studies/faust_remeshed/remeshing.md
+  faust_iso12k:
+    path: data/faust
+    ground_truth: identity
+    models_from: faust_remeshed
+    remesh: {target_vertices: 12000}
+    split: {test: [80, 86]}
+  faust_adaptive:
+    path: data/faust
+    ground_truth: identity
+    models_from: faust_remeshed
+    remesh: {target_vertices: 10000, style: adaptive}
+    split: {test: [80, 86]}
+  faust_anisotropic:
+    path: data/faust
+    ground_truth: identity
+    models_from: faust_remeshed
+    remesh: {target_vertices: 10000, style: anisotropic}
+    split: {test: [80, 86]}
   # cross-dataset setting: train on FAUST_r (sub = its train split, all = every shape), test on SCAPE_r
   scape_from_faust:
     path: data/scape_remeshed

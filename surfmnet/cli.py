@@ -52,7 +52,7 @@ def _match(args: argparse.Namespace) -> int:
         feats = data[descriptor].astype(np.float32)
         if feats.shape[1] != cfg.in_dim:
             raise InputError(args.model, f"model expects {descriptor} width {cfg.in_dim}, the mesh gives {feats.shape[1]}")
-        s = EvalShape(str(path), data["evecs"], data["mass"], feats, None)
+        s = EvalShape(str(path), data["evecs"], data["mass"], feats, None, evals=data["evals"])
         ops = None
         if diffusion:
             grad_x, grad_y = gradient_operators(data["verts"], data["faces"])
@@ -64,7 +64,7 @@ def _match(args: argparse.Namespace) -> int:
     logger.info("preprocessed both shapes in %.2fs", time.perf_counter() - t0)
     s1, s2 = shapes
     with torch.no_grad():
-        C_21 = fmap_21_from_descriptors(s1, s2, cfg.fmap_eps, cfg.k_eig)
+        C_21 = fmap_21_from_descriptors(s1, s2, cfg.fmap_eps, cfg.k_eig, model)
     if args.icp:
         C_21 = icp_refine(C_21, s2.evecs[:, :cfg.k_eig], s1.evecs[:, :cfg.k_eig], n_iters=args.icp)
     p2p_12 = p2p_from_fmap(C_21, s2.evecs[:, :cfg.k_eig], s1.evecs[:, :cfg.k_eig])

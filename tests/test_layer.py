@@ -124,3 +124,33 @@ def test_subsample_vertices_mass_rescaling(perm_pair):
     assert (G.mean(0) - torch.eye(6, dtype=G.dtype)).abs().max() < 0.1
     assert (G[0] - torch.eye(6, dtype=G.dtype)).abs().max() < 0.5
 
+
+
+def test_laplacian_regularised_solve_matches_a_direct_solve_and_tends_to_least_squares():
+    from surfmnet.fmap.layer import solve_fmap_laplacian
+
+    g = torch.Generator().manual_seed(0)
+    A_1, A_2 = torch.randn(2, 6, 20, generator=g, dtype=torch.float64), torch.randn(2, 5, 20, generator=g,
+                                                                                   dtype=torch.float64)
+    e_1 = torch.sort(torch.rand(2, 6, generator=g, dtype=torch.float64) * 10).values
+    e_2 = torch.sort(torch.rand(2, 5, generator=g, dtype=torch.float64) * 10).values
+    lam = 0.3
+    C = solve_fmap_laplacian(A_1, A_2, e_1, e_2, lam)
+    assert C.shape == (2, 5, 6)
+    # the same objective minimised by a generic solver: stack each row's ridge-weighted system
+    for b in range(2):
+        l1, l2 = e_1[b] / e_1[b, -1], e_2[b] / e_2[b, -1]
+        scale = float(A_1[b].square().sum() / 6)
+        for i in range(5):
+            weights = (lam * scale * (l1 - l2[i]) ** 2).sqrt()
+            M = torch.cat([A_1[b].T, torch.diag(weights)])
+            rhs = torch.cat([A_2[b, i], torch.zeros(6, dtype=torch.float64)])
+            row = torch.linalg.lstsq(M, rhs[:, None]).solution[:, 0]
+            assert torch.allclose(C[b, i], row, atol=1e-10)
+    # a vanishing weight gives plain least squares; scaling the features does not change the map
+    assert torch.allclose(solve_fmap_laplacian(A_1, A_2, e_1, e_2, 1e-12), solve_fmap(A_1, A_2, 0.0), atol=1e-8)
+    assert torch.allclose(solve_fmap_laplacian(7 * A_1, 7 * A_2, e_1, e_2, lam), C, atol=1e-10)
+    # a heavy weight pushes C towards the entries where eigenvalues agree
+    far = (e_1[:, None, :] / e_1[:, None, -1:] - e_2[:, :, None] / e_2[:, -1:, None]).abs() > 0.3
+    heavy = solve_fmap_laplacian(A_1, A_2, e_1, e_2, 1e4)
+    assert heavy[far].abs().max() < 0.05 * C[far].abs().max()

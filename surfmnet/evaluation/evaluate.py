@@ -93,14 +93,19 @@ def learned_descriptors(model: torch.nn.Module, feats: np.ndarray, device: torch
 
 
 @torch.no_grad()
-def fmap_21_from_descriptors(s1: EvalShape, s2: EvalShape, eps: float, k: int | None = None) -> np.ndarray:
+def fmap_21_from_descriptors(s1: EvalShape, s2: EvalShape, eps: float, k: int | None = None,
+                             model: torch.nn.Module | None = None) -> np.ndarray:
     """Closed-form C_21 (K, K), which maps functions on shape 2 to shape 1, from the learned
     descriptors on all vertices, float64. It is the map p2p_12 is read from.
 
-    ``k`` : basis size (default: every stored eigenfunction)."""
+    ``k`` : basis size (default: every stored eigenfunction). ``model``: solve with its solver
+    (e.g. the Laplacian-regularised one); default plain least squares with ridge ``eps``."""
     t = lambda a: torch.as_tensor(a, dtype=torch.float64)[None]  # noqa: E731
     A_1 = project(t(s1.evecs[:, :k]), t(s1.mass), t(s1.learned))
     A_2 = project(t(s2.evecs[:, :k]), t(s2.mass), t(s2.learned))
+    if model is not None and getattr(model.config, "fmap_lambda", 0.0) > 0:
+        _, C_21 = model.solve_maps(A_1, A_2, t(s1.evals[:k]), t(s2.evals[:k]))
+        return C_21[0].numpy()
     return solve_fmap(A_2, A_1, eps)[0].numpy()
 
 
@@ -175,7 +180,7 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
     def functional_maps(s1: EvalShape, s2: EvalShape) -> np.ndarray:
         """C_21 (maps functions on the target to the source), used for p2p_12."""
         if not spec["optimise"]:
-            return fmap_21_from_descriptors(s1, s2, eps, k)
+            return fmap_21_from_descriptors(s1, s2, eps, k, model)
         n_desc = s1.learned.shape[1]
         channels = np.sort(rng.choice(n_desc, size=max(1, n_desc // 5), replace=False))
         _, C_21 = fmap_basic(s1.learned, s2.learned, s1.evecs[:, :k], s1.mass, s1.evals[:k], s2.evecs[:, :k],

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from surfmnet.atomic import atomic_path
 from surfmnet.evaluation.metrics import summarise_errors
 
 logger = logging.getLogger(__name__)
@@ -407,3 +408,81 @@ def correlation_study(out_png: str | os.PathLike, out_json: str | os.PathLike, c
 
 def _fmt3(x: float) -> str:
     return f"{x * 1e3:.1f}" if x is not None and np.isfinite(x) else "-"
+
+
+def protocol_report(out_md: str | os.PathLike, out_csv: str | os.PathLike,
+                    ours: Mapping[str, str | os.PathLike], ulrssm: Mapping[str, str | os.PathLike],
+                    dataset: str, published: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
+    """Each method's mean geodesic error under this project's protocol and the ULRSSM family's.
+
+    ``ours``: eval folders of the unordered test pairs with heat-method geodesics; ``ulrssm``:
+    eval folders of every ordered test pair (self-pairs included) with Dijkstra geodesics. Both
+    means are pooled over all points of all pairs. ``published``: quoted figures to show beside
+    them, ``{name: {"value": float, "source": str}}``.
+    """
+    rows = []
+    for method in ours:
+        row: dict[str, Any] = {"method": method}
+        for key, folder in (("ours", ours[method]), ("ulrssm", ulrssm[method])):
+            errors = np.load(Path(folder) / "errors.npz")
+            row[f"{key}_mean"] = float(np.mean(errors["errors"])) if len(errors["errors"]) else float("nan")
+            row[f"{key}_pairs"] = int(len(errors["pairs"]))
+        rows.append(row)
+    with atomic_path(out_csv) as tmp, open(tmp, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]) if rows else ["method"])
+        writer.writeheader()
+        writer.writerows(rows)
+    lines = [f"# {dataset}: the two evaluation protocols", "",
+             "Mean geodesic error (x 1e-3, units of sqrt(area)), pooled over all points of all pairs.", "",
+             f"| method | this project: {rows[0]['ours_pairs'] if rows else 0} unordered pairs, heat geodesics "
+             f"| ULRSSM family: {rows[0]['ulrssm_pairs'] if rows else 0} ordered pairs incl. self, Dijkstra |",
+             "|---|---:|---:|"]
+    lines += [f"| {r['method']} (measured) | {1e3 * r['ours_mean']:.1f} | {1e3 * r['ulrssm_mean']:.1f} |" for r in rows]
+    for name, entry in (published or {}).items():
+        lines.append(f"| {name} (quoted: {entry['source']}) | | {1e3 * float(entry['value']):.1f} |")
+    with atomic_path(out_md) as tmp:
+        Path(tmp).write_text("\n".join(lines) + "\n")
+    return rows
+
+
+def _pair_means(eval_dir: str | os.PathLike) -> dict[tuple[str, str], float]:
+    """(source, target) -> mean geodesic error, from an eval folder's pairs.csv."""
+    with open(Path(eval_dir) / "pairs.csv") as fh:
+        return {(r["source"], r["target"]): float(r["mean"]) for r in csv.DictReader(fh) if r.get("mean")}
+
+
+def remeshing_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, reference: Mapping[str, str | os.PathLike],
+                     variants: Mapping[str, Mapping[str, str | os.PathLike]], dataset: str,
+                     descriptions: Mapping[str, str] | None = None) -> list[dict[str, Any]]:
+    """Each method's error on differently meshed copies of ``dataset``'s test shapes, against its
+    error on ``dataset`` itself on the same pairs (pairs are matched by shape names).
+
+    ``reference``: method -> eval folder on ``dataset``; ``variants``: variant dataset -> method ->
+    eval folder. Writes a markdown table (x 1e-3, and the ratio to the reference) and a CSV.
+    """
+    rows = []
+    for variant, folders in variants.items():
+        for method, folder in folders.items():
+            ours, ref = _pair_means(folder), _pair_means(reference[method])
+            common = sorted(set(ours) & set(ref))
+            if not common:
+                raise ValueError(f"{variant}/{method}: no test pair in common with {dataset}")
+            mean_variant = float(np.mean([ours[p] for p in common]))
+            mean_reference = float(np.mean([ref[p] for p in common]))
+            rows.append({"variant": variant, "method": method, "n_pairs": len(common), "reference": mean_reference,
+                         "remeshed": mean_variant, "ratio": mean_variant / mean_reference})
+    with atomic_path(out_csv) as tmp, open(tmp, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=["variant", "method", "n_pairs", "reference", "remeshed", "ratio"])
+        writer.writeheader()
+        writer.writerows(rows)
+    lines = [f"# Robustness to meshing: networks trained on {dataset}", "",
+             f"Mean geodesic error (x 1e-3) on the same pairs of shapes, meshed as in {dataset} and otherwise; "
+             "ratio = remeshed / reference.", "",
+             "| meshing | method | pairs | on " + dataset + " | remeshed | ratio |", "|---|---|---:|---:|---:|---:|"]
+    for r in rows:
+        what = (descriptions or {}).get(r["variant"], r["variant"])
+        lines.append(f"| {r['variant']} ({what}) | {r['method']} | {r['n_pairs']} | {1e3 * r['reference']:.1f} "
+                     f"| {1e3 * r['remeshed']:.1f} | {r['ratio']:.2f} |")
+    with atomic_path(out_md) as tmp:
+        Path(tmp).write_text("\n".join(lines) + "\n")
+    return rows

@@ -114,3 +114,43 @@ def solve_fmap(A_1: Tensor, A_2: Tensor, eps: float = 1e-6) -> Tensor:
     # The ridge rows of the right-hand side are zero, so only the first D rows of Q matter.
     X = torch.linalg.solve_triangular(R, Q[:, :D].transpose(1, 2) @ rhs, upper=True)  # (B, K1, K2)
     return X.transpose(1, 2)  # (B, K2, K1)
+
+
+def solve_fmap_laplacian(A_1: Tensor, A_2: Tensor, evals_1: Tensor, evals_2: Tensor, lam: float) -> Tensor:
+    """Functional map with a Laplacian-commutativity regulariser in the solve (as GeomFmaps,
+    Donati et al. 2020, and the ULRSSM family):
+
+    ``C_12 = argmin_C ||C A_1 - A_2||^2 + lam' sum_ij C_ij^2 (l1_j - l2_i)^2``,
+
+    with eigenvalues normalised per shape (``l = lambda / lambda_K``) and ``lam' = lam *
+    ||A_1||_F^2 / K1``, so that neither the feature scale nor the shape's size changes the
+    balance. The problem separates by rows: row i solves ``(A_1 A_1^T + lam' diag(mu_i)) c_i =
+    A_1 a_i``, ``mu_ij = (l1_j - l2_i)^2``. ``lam = 0`` is plain least squares (use
+    :func:`solve_fmap`, which is stabler there).
+
+    Parameters
+    ----------
+    A_1 : (B, K1, D) float
+    A_2 : (B, K2, D) float
+    evals_1, evals_2 : (B, K1), (B, K2) float
+    lam : float, > 0
+
+    Returns
+    -------
+    C_12 : (B, K2, K1) float
+    """
+    if lam <= 0:
+        raise ValueError(f"lam must be > 0 (lam = 0: solve_fmap), got {lam}")
+    B, K1, D = A_1.shape
+    K2 = A_2.shape[1]
+    if evals_1.shape != (B, K1) or evals_2.shape != (B, K2):
+        raise ValueError(f"evals must be (B, K1) = {(B, K1)} and (B, K2) = {(B, K2)}, got "
+                         f"{tuple(evals_1.shape)}, {tuple(evals_2.shape)}")
+    l1 = evals_1 / evals_1[:, -1:].clamp_min(torch.finfo(evals_1.dtype).tiny)
+    l2 = evals_2 / evals_2[:, -1:].clamp_min(torch.finfo(evals_2.dtype).tiny)
+    mu = (l1[:, None, :] - l2[:, :, None]).square()  # (B, K2, K1)
+    scale = (A_1.square().sum(dim=(1, 2)) / K1).clamp_min(torch.finfo(A_1.dtype).tiny)  # (B,)
+    gram = A_1 @ A_1.transpose(1, 2)  # (B, K1, K1)
+    systems = gram[:, None] + torch.diag_embed(lam * scale[:, None, None] * mu)  # (B, K2, K1, K1)
+    rhs = (A_2 @ A_1.transpose(1, 2))[..., None]  # (B, K2, K1, 1): row i is A_1 a_i
+    return torch.linalg.solve(systems, rhs)[..., 0]  # (B, K2, K1)

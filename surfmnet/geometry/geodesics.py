@@ -12,7 +12,9 @@ import numpy as np
 
 logger = logging.getLogger(__name__)
 
-GEODESIC_METHODS = ("heat", "fmm", "exact")
+#: heat / fmm (potpourri3d), exact (gdist, optional), dijkstra (shortest paths along mesh edges,
+#: scipy: what the ULRSSM family's benchmark files use; it over-estimates surface distances)
+GEODESIC_METHODS = ("heat", "fmm", "exact", "dijkstra")
 
 
 def _distance_function(verts: np.ndarray, faces: np.ndarray, method: str) -> Callable[[int], np.ndarray]:
@@ -44,6 +46,19 @@ def _distance_function(verts: np.ndarray, faces: np.ndarray, method: str) -> Cal
             return gdist.compute_gdist(verts, faces32, source_indices=np.array([i], dtype=np.int32))
 
         return exact
+    if method == "dijkstra":
+        import scipy.sparse as sp
+        from scipy.sparse.csgraph import dijkstra
+
+        edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+        edges = np.unique(np.sort(edges, axis=1), axis=0)  # each undirected edge once (no summed duplicates)
+        lengths = np.linalg.norm(verts[edges[:, 0]] - verts[edges[:, 1]], axis=1)
+        graph = sp.csr_matrix((lengths, (edges[:, 0], edges[:, 1])), shape=(len(verts), len(verts)))
+
+        def shortest_paths(i: int) -> np.ndarray:
+            return dijkstra(graph, directed=False, indices=int(i))
+
+        return shortest_paths
     raise ValueError(f"unknown geodesic method {method!r}; use one of {GEODESIC_METHODS}")
 
 

@@ -111,12 +111,47 @@ def _largest_component(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray
 # ---------------------------------------------------------------------------
 
 
-def _remesh_once(verts: np.ndarray, faces: np.ndarray, length: float, iterations: int) -> tuple[np.ndarray, np.ndarray]:
+#: ``isotropic``: uniform edge length; ``adaptive``: MeshLab's curvature-adaptive edge length
+#: (dense where the surface bends, sparse where it is flat); ``anisotropic``: isotropic remeshing of
+#: the shape squeezed by ``ANISOTROPY`` along its principal axis, then stretched back (triangles
+#: elongated ~2:1 along that axis); ``graded``: coarse isotropic remeshing, then the half of the
+#: surface highest along the principal axis remeshed ``GRADED_COARSENING`` times finer (that half
+#: holds ~2.5x as many vertices as the other)
+REMESH_STYLES = ("isotropic", "adaptive", "anisotropic", "graded")
+ANISOTROPY = 2.0
+GRADED_COARSENING = 2.5
+
+
+def _principal_axis(verts: np.ndarray) -> np.ndarray:
+    centred = verts - verts.mean(axis=0)
+    return np.linalg.eigh(centred.T @ centred)[1][:, -1]
+
+
+def _squeeze(verts: np.ndarray, axis: np.ndarray, factor: float) -> np.ndarray:
+    """Scale coordinates along the unit ``axis`` by ``factor`` (an affine map: points on the
+    surface stay on the mapped surface)."""
+    along = verts @ axis
+    return verts + ((factor - 1.0) * along)[:, None] * axis[None, :]
+
+
+def _remesh_once(verts: np.ndarray, faces: np.ndarray, length: float, iterations: int,
+                 style: str = "isotropic") -> tuple[np.ndarray, np.ndarray]:
+    if style == "anisotropic":
+        axis = _principal_axis(verts)
+        v, f = _remesh_once(_squeeze(verts, axis, 1.0 / ANISOTROPY), faces, length / np.sqrt(ANISOTROPY),
+                            iterations)
+        return _squeeze(v, axis, ANISOTROPY), f
+    if style == "graded":
+        # the fine length is set so that the total is near the isotropic count; remesh() corrects it
+        fine = length / np.sqrt(2.0 / (1.0 + GRADED_COARSENING ** -2))
+        v, f = _remesh_once(verts, faces, fine * GRADED_COARSENING, iterations)
+        return _refine_upper_half(v, f, fine, iterations)
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=verts, face_matrix=faces.astype(np.int32)))
     ms.meshing_remove_unreferenced_vertices()
     ms.meshing_isotropic_explicit_remeshing(
         iterations=int(iterations),
+        adaptive=style == "adaptive",
         targetlen=pymeshlab.PureValue(float(length)),
         # reprojection keeps every new vertex on the input surface; carry_correspondence relies on it
         reprojectflag=True,
@@ -131,6 +166,24 @@ def _remesh_once(verts: np.ndarray, faces: np.ndarray, length: float, iterations
     return _largest_component(v, f)
 
 
+def _refine_upper_half(verts: np.ndarray, faces: np.ndarray, length: float, iterations: int) -> tuple[np.ndarray, np.ndarray]:
+    """Isotropic remeshing, at ``length``, of only the faces above the median along the principal
+    axis of a mesh remeshed at ``GRADED_COARSENING * length``."""
+    height = verts @ _principal_axis(verts)
+    upper = height[faces].mean(axis=1) > np.median(height)
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=verts, face_matrix=faces.astype(np.int32),
+                               f_scalar_array=upper.astype(np.float64)))
+    ms.compute_selection_by_condition_per_face(condselect="fq > 0.5")
+    ms.meshing_isotropic_explicit_remeshing(iterations=int(iterations), selectedonly=True,
+                                            targetlen=pymeshlab.PureValue(float(length)), reprojectflag=True,
+                                            checksurfdist=True)
+    ms.meshing_remove_unreferenced_vertices()
+    m = ms.current_mesh()
+    return _largest_component(np.ascontiguousarray(m.vertex_matrix(), dtype=np.float64),
+                              np.ascontiguousarray(m.face_matrix(), dtype=np.int64))
+
+
 def remesh(
     verts: np.ndarray,
     faces: np.ndarray,
@@ -140,6 +193,7 @@ def remesh(
     *,
     tol: float = 0.05,
     max_tries: int = 6,
+    style: str = "isotropic",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Remesh a closed surface independently to about ``target_vertices`` vertices.
 
@@ -167,6 +221,9 @@ def remesh(
         Relative vertex-count tolerance at which adjustment stops.
     max_tries : int, default 6
         Maximum number of remeshing runs.
+    style : str, default "isotropic"
+        One of :data:`REMESH_STYLES` (the others give the robustness benchmarks their
+        differently sampled meshes).
 
     Returns
     -------
@@ -185,12 +242,14 @@ def remesh(
         raise ValueError("verts must be (V, 3) and faces (F, 3)")
     if target_vertices < 4:
         raise ValueError("target_vertices must be at least 4")
+    if style not in REMESH_STYLES:
+        raise ValueError(f"remesh style must be one of {REMESH_STYLES}, got {style!r}")
     length = target_edge_length(surface_area(v, f), target_vertices)
     best: tuple[float, np.ndarray, np.ndarray] | None = None
     history: list[tuple[float, int]] = []
     exponent = 2.0
     for attempt in range(max_tries):
-        nv, nf = _remesh_once(v, f, length, iterations)
+        nv, nf = _remesh_once(v, f, length, iterations, style)
         n = len(nv)
         history.append((length, n))
         err = abs(n - target_vertices) / target_vertices

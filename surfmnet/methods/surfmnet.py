@@ -16,7 +16,7 @@ import torch
 import torch.nn as nn
 from torch import Tensor
 
-from surfmnet.fmap.layer import _check_spectral, project, solve_fmap
+from surfmnet.fmap.layer import _check_spectral, project, solve_fmap, solve_fmap_laplacian
 from surfmnet.fmap.penalties import (
     bijectivity_loss,
     coupling_loss,
@@ -62,6 +62,9 @@ class SurfmnetConfig:
     diffusion_k : int
         DiffusionNet only: eigenpairs of its learned diffusion (paper: 128), independent of the
         functional maps' ``k_eig``.
+    fmap_lambda : float
+        Weight of the Laplacian-commutativity regulariser inside the map solve (0: the paper's
+        plain least squares), see :func:`surfmnet.fmap.layer.solve_fmap_laplacian`.
     coupling_weight, coupling_tau : float
         Weight (0: off, as SURFMNet) and softmax temperature of the spatial-spectral coupling
         term, see :func:`surfmnet.fmap.penalties.coupling_loss`.
@@ -109,6 +112,7 @@ class SurfmnetConfig:
     width: int = 128
     out_dim: int = 128
     diffusion_k: int = 128
+    fmap_lambda: float = 0.0
     coupling_weight: float = 0.0
     coupling_tau: float = 0.07
     activation: str = "elu"
@@ -147,6 +151,8 @@ class SurfmnetConfig:
             raise ValueError(f"backbone must be one of {BACKBONES}, got {self.backbone!r}")
         if min(self.width, self.out_dim, self.diffusion_k) < 1:
             raise ValueError("width, out_dim and diffusion_k must be positive")
+        if self.fmap_lambda < 0:
+            raise ValueError(f"fmap_lambda must be >= 0, got {self.fmap_lambda}")
         if self.coupling_weight < 0 or self.coupling_tau <= 0:
             raise ValueError("coupling_weight must be >= 0 and coupling_tau > 0")
         if self.backbone == "diffusion" and self.n_samples:
@@ -281,6 +287,7 @@ class SURFMNet(nn.Module):
     def forward(
         self, feats_1: Tensor, evecs_1: Tensor, mass_1: Tensor, feats_2: Tensor, evecs_2: Tensor, mass_2: Tensor,
         ops_1: list[ShapeOperators] | None = None, ops_2: list[ShapeOperators] | None = None,
+        evals_1: Tensor | None = None, evals_2: Tensor | None = None,
     ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Compute both functional maps from transformed descriptors.
 
@@ -297,6 +304,8 @@ class SURFMNet(nn.Module):
         ops_1, ops_2 : list of B ShapeOperators
             The diffusion backbone's operators of each shape (its first ``len(mass)`` vertices
             are the shape, the rest of V is padding).
+        evals_1, evals_2 : (B, K') float
+            Eigenvalues, needed when ``config.fmap_lambda > 0``.
 
         Returns
         -------
@@ -314,9 +323,20 @@ class SURFMNet(nn.Module):
         T_2 = self.descriptors(feats_2, ops_2)  # (B, V2, F)
         A_1 = project(evecs_1, mass_1, T_1)  # (B, K, F)
         A_2 = project(evecs_2, mass_2, T_2)  # (B, K, F)
-        C_12 = solve_fmap(A_1, A_2, self.config.fmap_eps)  # (B, K, K)
-        C_21 = solve_fmap(A_2, A_1, self.config.fmap_eps)  # (B, K, K)
+        C_12, C_21 = self.solve_maps(A_1, A_2, evals_1, evals_2)
         return C_12, C_21, T_1, T_2
+
+    def solve_maps(self, A_1: Tensor, A_2: Tensor, evals_1: Tensor | None = None,
+                   evals_2: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """C_12 (B, K, K) and C_21 from spectral coefficients A_i (B, K, F), with the configured solver."""
+        lam = self.config.fmap_lambda
+        if lam == 0:
+            return solve_fmap(A_1, A_2, self.config.fmap_eps), solve_fmap(A_2, A_1, self.config.fmap_eps)
+        if evals_1 is None or evals_2 is None:
+            raise ValueError("fmap_lambda > 0 needs the eigenvalues of both shapes")
+        K = self.config.k_eig
+        e_1, e_2 = evals_1[:, :K], evals_2[:, :K]
+        return solve_fmap_laplacian(A_1, A_2, e_1, e_2, lam), solve_fmap_laplacian(A_2, A_1, e_2, e_1, lam)
 
     def descriptors(self, feats: Tensor, ops: list[ShapeOperators] | None = None) -> Tensor:
         """The network on (B, V, D) descriptors -> (B, V, F), under autocast when
@@ -372,7 +392,7 @@ class SURFMNet(nn.Module):
         K = self.config.k_eig
         C_12, C_21, T_1, T_2 = self(
             batch["feats_1"], batch["evecs_1"], batch["mass_1"], batch["feats_2"], batch["evecs_2"], batch["mass_2"],
-            batch.get("ops_1"), batch.get("ops_2"),
+            batch.get("ops_1"), batch.get("ops_2"), batch["evals_1"], batch["evals_2"],
         )
         kw: dict[str, Any] = {}
         if self.config.coupling_weight > 0:

@@ -43,10 +43,14 @@ class LearnedTimeDiffusion(nn.Module):
         self.time = nn.Parameter(torch.zeros(width))
 
     def forward(self, x: Tensor, ops: ShapeOperators) -> Tensor:
-        t = torch.clamp(self.time, min=1e-8)
-        coefs = ops.evecs.T @ (ops.mass[:, None] * x)  # (K, C)
-        coefs = coefs * torch.exp(-ops.evals[:, None] * t[None, :])  # (K, C)
-        return ops.evecs @ coefs  # (V, C)
+        return heat_diffusion(x, torch.clamp(self.time, min=1e-8), ops)
+
+
+def heat_diffusion(x: Tensor, times: Tensor, ops: ShapeOperators) -> Tensor:
+    """Each channel of x (V, C) diffused for its time (C,) in the spectral basis -> (V, C)."""
+    coefs = ops.evecs.T @ (ops.mass[:, None] * x)  # (K, C)
+    coefs = coefs * torch.exp(-ops.evals[:, None] * times[None, :])  # (K, C)
+    return ops.evecs @ coefs  # (V, C)
 
 
 class SpatialGradientFeatures(nn.Module):

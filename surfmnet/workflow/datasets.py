@@ -43,6 +43,8 @@ class Dataset:
     generator : synthetic-dataset parameters when the project generates the meshes
     preprocess : the global ``preprocess`` config with this dataset's overrides merged in
     train_from : cross-dataset setting: train the networks on that dataset's shapes instead
+    models_from : evaluate that dataset's trained networks (nothing is trained for this one)
+    remesh_style : how to remesh (``surfmnet.geometry.remesh.REMESH_STYLES``)
     preset : training preset for this dataset (overrides ``train.preset``)
     """
 
@@ -58,6 +60,8 @@ class Dataset:
     preprocess: dict[str, Any] = field(default_factory=dict)
     train_from: str | None = None
     preset: str | None = None
+    models_from: str | None = None
+    remesh_style: str = "isotropic"
 
     def gt_file(self, shape: str) -> Path | None:
         """The shape's ``.vts`` file, or None when there is none (or ground truth is implicit)."""
@@ -76,6 +80,11 @@ class Dataset:
         source before target in name order (190 pairs for 20 shapes)."""
         evaluable = [s for s in self.test if self.has_ground_truth(s)]
         return list(combinations(evaluable, 2))
+
+    def ordered_pairs(self) -> list[tuple[str, str]]:
+        """Every ordered pair of test shapes, self-pairs included (400 for 20 shapes): the
+        ULRSSM family's protocol."""
+        return [(a, b) for a in self.test for b in self.test]
 
     def match_pairs(self) -> list[tuple[str, str]]:
         """Pairs to compute maps for: all unordered test pairs, with or without ground truth."""
@@ -149,6 +158,8 @@ def resolve_dataset(name: str, entry: Mapping[str, Any] | None, data_dir: str | 
         preprocess=merge(preprocess or {}, entry.get("preprocess", {})),
         train_from=entry.get("train_from"),
         preset=entry.get("preset"),
+        models_from=entry.get("models_from"),
+        remesh_style=remesh.get("style", "isotropic"),
     )
 
 
@@ -168,4 +179,8 @@ def resolve_datasets(config: Mapping[str, Any], root: str | Path = ".") -> dict[
     for ds in datasets.values():
         if ds.train_from is not None and ds.train_from not in datasets:
             raise ValueError(f"dataset {ds.name!r}: train_from {ds.train_from!r} is not a known dataset")
+        if ds.models_from is not None and ds.models_from not in datasets:
+            raise ValueError(f"dataset {ds.name!r}: models_from {ds.models_from!r} is not a known dataset")
+        if ds.models_from is not None and ds.train_from is not None:
+            raise ValueError(f"dataset {ds.name!r}: set train_from or models_from, not both")
     return datasets

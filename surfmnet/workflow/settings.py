@@ -93,3 +93,8 @@ def check_config(config: Mapping[str, Any]) -> None:
             named_preset(config, entry["preset"], f"datasets.{name}.preset")
     check_methods(config["evaluate"]["methods"], "evaluate.methods")
     check_methods(config["studies"]["texture"]["methods"], "studies.texture.methods")
+    check_methods(config["studies"]["protocols"]["methods"], "studies.protocols.methods")
+    check_methods(config["studies"]["remeshing"]["methods"], "studies.remeshing.methods")
+    for i, name in enumerate(config["studies"]["remeshing"]["datasets"]):
+        if name not in config.get("datasets", {}):
+            raise ConfigError(f"studies.remeshing.datasets[{i}]: {name!r} is not a dataset of `datasets`")

@@ -22,7 +22,8 @@ logger = logging.getLogger(__name__)
 
 def prepare_mesh(mesh_path: str | os.PathLike, out_path: str | os.PathLike, *, dataset: str, shape: str,
                  ground_truth: str = "none", gt_path: str | os.PathLike | None = None,
-                 remesh_target: int | None = None, laplacian: str = "cotan", seed: int = 0) -> dict[str, Any]:
+                 remesh_target: int | None = None, laplacian: str = "cotan", seed: int = 0,
+                 remesh_style: str = "isotropic") -> dict[str, Any]:
     """Load, validate, optionally remesh, and normalise one shape; carry its ground truth.
 
     The ground truth ``corres`` (N,) holds, for template point i, the 0-based vertex of
@@ -42,10 +43,10 @@ def prepare_mesh(mesh_path: str | os.PathLike, out_path: str | os.PathLike, *, d
     if remesh_target:
         from surfmnet.geometry.remesh import carry_correspondence, remesh
 
-        new_verts, new_faces = remesh(verts, faces, int(remesh_target), seed=seed)
+        new_verts, new_faces = remesh(verts, faces, int(remesh_target), seed=seed, style=remesh_style)
         if corres is not None:
             corres = carry_correspondence(verts, faces, corres, new_verts, new_faces)
-        logger.info("%s: remeshed %d -> %d vertices", shape, len(verts), len(new_verts))
+        logger.info("%s: remeshed (%s) %d -> %d vertices", shape, remesh_style, len(verts), len(new_verts))
         verts, faces = new_verts, new_faces
     verts, centre, scale = normalise(verts, faces)
     datasets: dict[str, np.ndarray] = {"verts": verts, "faces": faces.astype(np.int32)}
@@ -55,7 +56,8 @@ def prepare_mesh(mesh_path: str | os.PathLike, out_path: str | os.PathLike, *, d
         "format_version": FORMAT_VERSION, "dataset": dataset, "shape": shape,
         "source_file": str(mesh_path), "source_sha256": file_sha256(mesh_path),
         "area": area, "scale": scale, "centre": centre.tolist(),
-        "params": {"ground_truth": ground_truth, "remesh_target": remesh_target, "laplacian": laplacian, "seed": seed},
+        "params": {"ground_truth": ground_truth, "remesh_target": remesh_target, "laplacian": laplacian, "seed": seed,
+                   **({"remesh_style": remesh_style} if remesh_target and remesh_style != "isotropic" else {})},
         **info,
     }
     if gt_path is not None and corres is not None:

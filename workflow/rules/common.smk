@@ -125,6 +125,10 @@ def cache_files(dataset, shapes):
     return [f"results/cache/{dataset}/{s}.h5" for s in shapes]
 
 
+def dijkstra_files(dataset, shapes):
+    return [f"results/geodesics_dijkstra/{dataset}/{s}.h5" for s in shapes]
+
+
 def geodesic_files(dataset, shapes):
     return [f"results/geodesics/{dataset}/{s}.h5" for s in shapes]
 
@@ -136,7 +140,7 @@ def evaluated_shapes(ds):
 def methods_for(ds):
     """Configured methods; `_sub` variants are dropped when the train split is every shape."""
     methods = list(config["evaluate"]["methods"])
-    if set(ds.train) == set(ds.shapes):
+    if set(ds.train) == set(ds.shapes) and ds.models_from is None:
         methods = [m for m in methods if parse_method(m)["setting"] != "sub"]
     return methods
 
@@ -146,9 +150,15 @@ def model_of(method):
     return parse_method(method)["model"]
 
 
+def models_dataset(ds):
+    """The dataset whose trained networks `ds` evaluates: its own, or `models_from`'s."""
+    return ds.models_from or ds.name
+
+
 def model_input(wildcards):
     model = model_of(wildcards.method)
-    return [f"results/models/{wildcards.dataset}/{model}.pt"] if model else []
+    source = models_dataset(dataset_of(wildcards))
+    return [f"results/models/{source}/{model}.pt"] if model else []
 
 
 def preset(wildcards):
@@ -196,7 +206,7 @@ def built_shapes(ds):
     """Shapes whose caches the requested methods read: the test shapes and any model's training shapes."""
     shapes = set(ds.test)
     for model in models_for(ds):
-        if ds.train_from is None:
+        if ds.train_from is None and ds.models_from is None:
             shapes |= set(ds.shapes_for("all" if model.endswith("_all") else "sub"))
     return sorted(shapes)
 
@@ -205,8 +215,8 @@ def report_inputs(w):
     ds = dataset_of(w)
     return {
         "evals": [f"results/eval/{w.dataset}/{m}" for m in methods_for(ds)],
-        "train_benchmarks": [f"results/benchmarks/{w.dataset}/train/{m}.tsv" for m in models_for(ds)],
-        "train_logs": [f"results/models/{w.dataset}/{m}.csv" for m in models_for(ds)],
+        "train_benchmarks": [f"results/benchmarks/{models_dataset(ds)}/train/{m}.tsv" for m in models_for(ds)],
+        "train_logs": [f"results/models/{models_dataset(ds)}/{m}.csv" for m in models_for(ds)],
         "preprocess_benchmarks": [
             f"results/benchmarks/{w.dataset}/{rule}/{s}.tsv"
             for s in built_shapes(ds)

@@ -37,6 +37,7 @@ rule prepare_mesh:
         code=code("prepare_mesh"),
         ground_truth=lambda w: dataset_of(w).ground_truth,
         remesh_target=lambda w: dataset_of(w).remesh_target,
+        remesh_style=lambda w: dataset_of(w).remesh_style,
         laplacian=lambda w: prep(w, "laplacian"),
     script:
         "../scripts/prepare_mesh.py"

@@ -220,3 +220,91 @@ rule texture_study:
         pairs=lambda w: dataset_of(w).match_pairs()[: config["studies"]["texture"]["n_pairs"]],
     script:
         "../scripts/texture_study.py"
+
+
+# The ULRSSM family's protocol beside ours (results/studies/<d>/protocols.md): every ordered test
+# pair including self-pairs, Dijkstra distances along mesh edges, the mean pooled over all points.
+use rule geodesics as geodesics_dijkstra with:
+    output:
+        "results/geodesics_dijkstra/{dataset}/{shape}.h5",
+    log:
+        "logs/{dataset}/geodesics_dijkstra/{shape}.log",
+    benchmark:
+        "results/benchmarks/{dataset}/geodesics_dijkstra/{shape}.tsv"
+    params:
+        code=code("geodesics"),
+        method="dijkstra",
+
+
+use rule evaluate as evaluate_ordered_pairs with:
+    input:
+        model=model_input,
+        caches=lambda w: cache_files(w.dataset, dataset_of(w).test),
+        geodesics=lambda w: dijkstra_files(w.dataset, evaluated_shapes(dataset_of(w))),
+        operators=operator_input,
+    output:
+        directory("results/eval_ordered_dijkstra/{dataset}/{method}"),
+    log:
+        "logs/{dataset}/evaluate_ordered_dijkstra/{method}.log",
+    benchmark:
+        "results/benchmarks/{dataset}/evaluate_ordered_dijkstra/{method}.tsv"
+    params:
+        code=code("evaluate"),
+        test=lambda w: dataset_of(w).test,
+        pairs=lambda w: dataset_of(w).ordered_pairs(),
+        evaluated=lambda w: evaluated_shapes(dataset_of(w)),
+        icp_iters=config["evaluate"]["icp_iters"],
+        nn_precision=config["evaluate"]["nn_precision"],
+        zoomout=lambda w: dict(config["evaluate"]["zoomout"], k_final=k_sizes(w)["zoomout"]),
+        fmap_basic_iters=config["evaluate"]["fmap_basic_iters"],
+        k_eig=lambda w: optimisation_k(w),
+        descriptor=config["train"]["descriptor"],
+        device=config["train"]["device"],
+
+
+rule protocol_study:
+    input:
+        ours=lambda w: [f"results/eval/{w.dataset}/{m}" for m in config["studies"]["protocols"]["methods"]],
+        ordered=lambda w: [
+            f"results/eval_ordered_dijkstra/{w.dataset}/{m}" for m in config["studies"]["protocols"]["methods"]
+        ],
+    output:
+        md="results/studies/{dataset}/protocols.md",
+        csv="results/studies/{dataset}/protocols.csv",
+    log:
+        "logs/{dataset}/studies/protocols.log",
+    conda:
+        "../envs/surfmnet.yaml"
+    params:
+        code=code("study_report"),
+        names=config["studies"]["protocols"]["methods"],
+    script:
+        "../scripts/study_report.py"
+
+
+rule remeshing_study:
+    """<d>'s networks on the same test shapes meshed otherwise (datasets with models_from: <d>)."""
+    input:
+        reference=lambda w: [f"results/eval/{w.dataset}/{m}" for m in config["studies"]["remeshing"]["methods"]],
+        variants=lambda w: [
+            f"results/eval/{d}/{m}"
+            for d in config["studies"]["remeshing"]["datasets"]
+            for m in config["studies"]["remeshing"]["methods"]
+        ],
+    output:
+        md="results/studies/{dataset}/remeshing.md",
+        csv="results/studies/{dataset}/remeshing.csv",
+    log:
+        "logs/{dataset}/studies/remeshing.log",
+    conda:
+        "../envs/surfmnet.yaml"
+    params:
+        code=code("study_report"),
+        names=config["studies"]["remeshing"]["methods"],
+        variants=config["studies"]["remeshing"]["datasets"],
+        remesh=lambda w: {
+            d: f"{DATASETS[d].remesh_style} remeshing to {DATASETS[d].remesh_target} vertices"
+            for d in config["studies"]["remeshing"]["datasets"]
+        },
+    script:
+        "../scripts/study_report.py"

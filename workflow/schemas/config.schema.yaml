@@ -56,6 +56,10 @@ $defs:
     width: {type: integer, minimum: 1, description: "DiffusionNet: width of its blocks"}
     out_dim: {type: integer, minimum: 1, description: "DiffusionNet: width of its output features"}
     diffusion_k: {type: integer, minimum: 2, description: "DiffusionNet: eigenpairs of its learned diffusion"}
+    fmap_lambda:
+      type: number
+      minimum: 0
+      description: Laplacian-commutativity regulariser inside the map solve (0 - the paper's plain least squares)
     coupling_weight:
       type: number
       minimum: 0
@@ -107,7 +111,7 @@ properties:
         type: object
         additionalProperties: false
         default: {}
-        properties: {method: {enum: [heat, fmm, exact], default: heat}}
+        properties: {method: {enum: [heat, fmm, exact, dijkstra], default: heat}}
   train:
     type: object
     additionalProperties: false
@@ -162,6 +166,7 @@ properties:
         width: {$ref: "#/$defs/model_fields/width"}
         out_dim: {$ref: "#/$defs/model_fields/out_dim"}
         diffusion_k: {$ref: "#/$defs/model_fields/diffusion_k"}
+        fmap_lambda: {$ref: "#/$defs/model_fields/fmap_lambda"}
         coupling_weight: {$ref: "#/$defs/model_fields/coupling_weight"}
         coupling_tau: {$ref: "#/$defs/model_fields/coupling_tau"}
   model:
@@ -184,6 +189,7 @@ properties:
       width: {$ref: "#/$defs/model_fields/width", default: 128}
       out_dim: {$ref: "#/$defs/model_fields/out_dim", default: 128}
       diffusion_k: {$ref: "#/$defs/model_fields/diffusion_k", default: 128}
+      fmap_lambda: {$ref: "#/$defs/model_fields/fmap_lambda", default: 0.0}
       coupling_weight: {$ref: "#/$defs/model_fields/coupling_weight", default: 0.0}
       coupling_tau: {$ref: "#/$defs/model_fields/coupling_tau", default: 0.07}
   diffusion:
@@ -215,6 +221,7 @@ properties:
           width: {$ref: "#/$defs/model_fields/width"}
           out_dim: {$ref: "#/$defs/model_fields/out_dim"}
           diffusion_k: {$ref: "#/$defs/model_fields/diffusion_k"}
+          fmap_lambda: {$ref: "#/$defs/model_fields/fmap_lambda"}
           coupling_weight: {$ref: "#/$defs/model_fields/coupling_weight"}
           coupling_tau: {$ref: "#/$defs/model_fields/coupling_tau"}
   evaluate:
@@ -267,6 +274,25 @@ properties:
         properties:
           n_pairs: {type: integer, minimum: 1, default: 3}
           methods: {$ref: "#/$defs/methods", default: [surfmnet_sub, surfmnet_all]}
+      protocols:
+        description: >
+          results/studies/<d>/protocols.md - these methods under this project's protocol and the
+          ULRSSM family's (every ordered test pair incl. self-pairs, Dijkstra geodesics, pooled mean)
+        type: object
+        additionalProperties: false
+        default: {}
+        properties:
+          methods: {$ref: "#/$defs/methods", default: [diffusion_sub, surfmnet_sub]}
+      remeshing:
+        description: >
+          results/studies/<d>/remeshing.md - <d>'s networks on datasets holding the same test shapes
+          meshed otherwise (each with `models_from: <d>`), on the pairs they share with <d>
+        type: object
+        additionalProperties: false
+        default: {}
+        properties:
+          datasets: {type: array, items: {$ref: "#/$defs/name"}, default: []}
+          methods: {$ref: "#/$defs/methods", default: [diffusion_sub, surfmnet_sub]}
       training:
         description: the training study (results/studies/<d>/training.md) - variants under one wall-clock budget
         type: object
@@ -304,11 +330,22 @@ properties:
           required: [target_vertices]
           properties:
             target_vertices: {type: integer, minimum: 100}
+            style:
+              enum: [isotropic, adaptive, anisotropic]
+              default: isotropic
+              description: >
+                isotropic (uniform edges), adaptive (MeshLab's curvature-adaptive density) or
+                anisotropic (triangles elongated 2:1 along the principal axis)
         preset:
           description: training preset for this dataset (overrides train.preset)
           type: string
         train_from:
           description: cross-dataset setting - train this dataset's networks on another dataset's shapes
+          $ref: "#/$defs/name"
+        models_from:
+          description: >
+            evaluate that dataset's trained networks on this one's test shapes (no training here; e.g.
+            the same shapes meshed differently)
           $ref: "#/$defs/name"
         preprocess:
           description: overrides of the global `preprocess` section for this dataset

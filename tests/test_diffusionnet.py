@@ -1,0 +1,194 @@
+"""DiffusionNet backbone: invariances, gradient check, discretisation agnosticism, training."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from surfmnet.geometry.descriptors import wks
+from surfmnet.geometry.mesh import normalise
+from surfmnet.geometry.operators import gradient_operators, tangent_frames
+from surfmnet.geometry.spectral import eigenbasis, laplacian
+from surfmnet.networks.diffusionnet import (
+    DiffusionNet,
+    LearnedTimeDiffusion,
+    ShapeOperators,
+    SpatialGradientFeatures,
+    heat_diffusion,
+    sparse_tensor,
+)
+
+K = 40
+
+
+def _operators(verts, faces, k=K, frames=None):
+    """WKS input and operators of a mesh, float64 (the network is run in double here)."""
+    L, mass = laplacian(verts, faces)
+    evals, evecs = eigenbasis(L, mass, k)
+    grad_x, grad_y = gradient_operators(verts, faces, frames)
+    t = lambda a: torch.as_tensor(a, dtype=torch.float64)  # noqa: E731
+    ops = ShapeOperators(t(mass), t(evals), t(evecs), sparse_tensor(grad_x).double(), sparse_tensor(grad_y).double())
+    return t(wks(evals, evecs, n_energies=16)), ops
+
+
+@pytest.fixture(scope="module")
+def creature():
+    from surfmnet.geometry.synthetic import make_shape
+
+    verts, faces, corres = make_shape(1, n_vertices=700, seed=0)
+    verts, _, _ = normalise(verts, faces)
+    return verts, faces, corres
+
+
+def _net(in_dim=16, seed=0):
+    torch.manual_seed(seed)
+    net = DiffusionNet(in_dim, width=32, out_dim=24, n_blocks=2).double()
+    with torch.no_grad():  # non-trivial diffusion times, so the spectral path matters
+        for block in net.blocks:
+            block.diffusion.time.uniform_(0.0, 0.05)
+    return net.eval()
+
+
+def test_rigid_motion_leaves_wks_features_unchanged(creature):
+    verts, faces, _ = creature
+    net = _net()
+    x, ops = _operators(verts, faces)
+    rotation = np.linalg.qr(np.random.default_rng(3).standard_normal((3, 3)))[0]
+    rotation *= np.linalg.det(rotation)  # a proper rotation
+    x_moved, ops_moved = _operators(verts @ rotation.T + np.array([1.0, -2.0, 0.5]), faces)
+    with torch.no_grad():
+        out, out_moved = net(x, ops), net(x_moved, ops_moved)
+    # the frames differ between the two (they come from a global axis): only the
+    # complex-linear gradient features make this hold
+    assert torch.allclose(out, out_moved, atol=1e-6 * out.abs().max())
+
+
+def test_vertex_order_permutes_the_features(creature):
+    verts, faces, _ = creature
+    net = _net()
+    perm = np.random.default_rng(4).permutation(len(verts))
+    x, ops = _operators(verts, faces)
+    x_p, ops_p = _operators(verts[perm], np.argsort(perm)[faces])
+    with torch.no_grad():
+        out, out_p = net(x, ops), net(x_p, ops_p)
+    assert torch.allclose(out_p, out[perm], atol=1e-6 * out.abs().max())
+
+
+def test_gradient_features_do_not_depend_on_the_tangent_frames():
+    features = SpatialGradientFeatures(5).double()
+    g_re, g_im = torch.randn(30, 5, dtype=torch.float64), torch.randn(30, 5, dtype=torch.float64)
+    theta = torch.rand(30, 1, dtype=torch.float64) * 6.3  # rotate each vertex's frame by its own angle
+    rotated = (torch.cos(theta) * g_re - torch.sin(theta) * g_im, torch.sin(theta) * g_re + torch.cos(theta) * g_im)
+    with torch.no_grad():
+        assert torch.allclose(features(g_re, g_im), features(*rotated), atol=1e-12)
+
+
+def test_learned_diffusion_gradcheck(creature):
+    verts, faces, _ = creature
+    _, ops = _operators(verts, faces, k=12)
+    x = torch.randn(len(verts), 3, dtype=torch.float64, requires_grad=True)
+    times = torch.tensor([0.01, 0.05, 0.2], dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda inp, t: heat_diffusion(inp, t, ops), (x, times), eps=1e-6, atol=1e-6)
+    # the module diffuses with its (clamped) times
+    diffusion = LearnedTimeDiffusion(3).double()
+    with torch.no_grad():
+        diffusion.time.copy_(times)
+    assert torch.allclose(diffusion(x, ops), heat_diffusion(x, times, ops))
+
+
+def test_long_diffusion_tends_to_the_mean(creature):
+    verts, faces, _ = creature
+    _, ops = _operators(verts, faces, k=12)
+    diffusion = LearnedTimeDiffusion(1).double()
+    with torch.no_grad():
+        diffusion.time.fill_(1e4)
+    x = torch.as_tensor(verts[:, :1], dtype=torch.float64)
+    mean = (ops.mass[:, None] * x).sum() / ops.mass.sum()
+    assert torch.allclose(diffusion(x, ops), mean.expand_as(x), atol=1e-8)
+
+
+def test_two_resolutions_give_agreeing_features():
+    """The same creature remeshed at two densities: features agree at corresponding points, and the
+    network adds no disagreement of its own to that of its (intrinsic) input."""
+    from surfmnet.geometry.synthetic import make_shape
+
+    net = _net()
+    inputs, outputs, corres = [], [], []
+    for n_vertices in (600, 1500):
+        verts, faces, c = make_shape(2, n_vertices=n_vertices, seed=0, rigid=False)
+        verts, _, _ = normalise(verts, faces)
+        x, ops = _operators(verts, faces)
+        with torch.no_grad():
+            outputs.append(net(x, ops).numpy())
+        inputs.append(x.numpy())
+        corres.append(c)
+    shuffle = np.random.default_rng(0).permutation(len(corres[1]))
+
+    def disagreement(features):
+        a, b = features[0][corres[0]], features[1][corres[1]]
+        return np.linalg.norm(a - b, axis=1).mean() / np.linalg.norm(a - b[shuffle], axis=1).mean()
+
+    assert disagreement(outputs) < 0.3
+    assert disagreement(outputs) < 1.2 * disagreement(inputs)
+
+
+# ----------------------------------------------------------------------------- training
+
+
+DIFFUSION = dict(backbone="diffusion", n_blocks=2, width=32, out_dim=32, diffusion_k=40, k_eig=20, n_samples=0,
+                 enabled=(True, True, True, False), e3_evals="normalised", weights=(1e3, 1e3, 1e3, 1e5))
+TEST = ("shape_004", "shape_005")
+
+
+@pytest.fixture(scope="module")
+def operators(dataset, tmp_path_factory):
+    from surfmnet.workflow.stages import build_operators
+
+    root, caches, _ = dataset
+    out = tmp_path_factory.mktemp("operators")
+    paths = {}
+    for name, cache in caches.items():
+        paths[name] = out / f"{name}.h5"
+        build_operators(cache, paths[name])
+    return paths
+
+
+def test_short_training_lowers_the_geodesic_error(dataset, operators, tmp_path):
+    from helpers import quick_config
+
+    from surfmnet.evaluation.evaluate import evaluate_method
+    from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
+    from surfmnet.methods.training import load_model, save_checkpoint, train
+
+    root, caches, geodesics = dataset
+    names = [f"shape_{i:03d}" for i in range(4)]
+    schedule = quick_config(n_steps=80, batch_size=1, n_samples=0, descriptor="wks", lr=2e-3)
+    train([caches[n] for n in names], tmp_path / "m.pt", tmp_path / "log.csv", SurfmnetConfig(**DIFFUSION), schedule,
+          progress=False, operator_paths=[operators[n] for n in names])
+    model, state = load_model(tmp_path / "m.pt")
+    assert model.config.backbone == "diffusion" and state["train_config"]["descriptor"] == "wks"
+    torch.manual_seed(0)
+    untrained = SURFMNet(SurfmnetConfig(**{**DIFFUSION, "in_dim": model.config.in_dim}))
+    save_checkpoint(tmp_path / "untrained.pt", untrained, None, 0, schedule)
+    errors = {}
+    for tag in ("untrained", "m"):
+        evaluate_method("diffusion_sub", tmp_path / f"{tag}.pt", {n: caches[n] for n in TEST}, geodesics, [TEST],
+                        tmp_path / f"eval_{tag}", progress=False, operator_paths=operators)
+        errors[tag] = np.load(tmp_path / f"eval_{tag}" / "errors.npz")["errors"].mean()
+    assert errors["m"] < 0.8 * errors["untrained"], errors
+
+
+def test_diffusion_model_needs_its_operators(dataset, tmp_path):
+    from surfmnet.evaluation.evaluate import evaluate_method
+    from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
+    from surfmnet.methods.training import TrainConfig, save_checkpoint
+
+    root, caches, geodesics = dataset
+    save_checkpoint(tmp_path / "m.pt", SURFMNet(SurfmnetConfig(**{**DIFFUSION, "in_dim": 100})), None, 0,
+                    TrainConfig(descriptor="wks", n_samples=0))
+    with pytest.raises(ValueError, match="operator"):
+        evaluate_method("diffusion_sub", tmp_path / "m.pt", {n: caches[n] for n in TEST}, geodesics, [TEST],
+                        tmp_path / "eval", progress=False)
+    with pytest.raises(ValueError, match="whole shapes"):
+        SurfmnetConfig(**{**DIFFUSION, "n_samples": 500})
