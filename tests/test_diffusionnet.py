@@ -8,7 +8,7 @@ import torch
 
 from surfmnet.geometry.descriptors import wks
 from surfmnet.geometry.mesh import normalise
-from surfmnet.geometry.operators import gradient_operators, tangent_frames
+from surfmnet.geometry.operators import gradient_operators
 from surfmnet.geometry.spectral import eigenbasis, laplacian
 from surfmnet.networks.diffusionnet import (
     DiffusionNet,
