@@ -89,7 +89,7 @@ studies:
   protocols: {methods: [diffusion_sub, surfmnet_sub]}
   # results/studies/<d>/remeshing.md: <d>'s networks on the same test shapes meshed otherwise
   remeshing:
-    datasets: [faust_iso12k, faust_adaptive, faust_anisotropic]
+    datasets: [faust_iso12k, faust_graded, faust_anisotropic]
     methods: [diffusion_sub, surfmnet_sub]
   # results/studies/<d>/training.md: variants of the loss conventions, initialisation and schedule,
   # each trained for `seconds` of wall-clock time from `preset` (null: the dataset's) and evaluated
@@ -140,11 +140,11 @@ datasets:
     models_from: faust_remeshed
     remesh: {target_vertices: 12000}
     split: {test: [80, 86]}
-  faust_adaptive:
+  faust_graded:
     path: data/faust
     ground_truth: identity
     models_from: faust_remeshed
-    remesh: {target_vertices: 10000, style: adaptive}
+    remesh: {target_vertices: 10000, style: graded}
     split: {test: [80, 86]}
   faust_anisotropic:
     path: data/faust

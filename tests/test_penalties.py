@@ -124,3 +124,27 @@ def test_normalised_e4_is_invariant_to_the_descriptor_scale_and_plain_e4_is_not(
     n = normalise_channels(t["feats_1"], t["mass_1"])
     torch.testing.assert_close((t["mass_1"][..., None] * n.square()).sum(1), torch.ones(1, 48, dtype=torch.float64))
 
+
+
+def test_coupling_vanishes_at_the_map_its_features_induce():
+    from surfmnet.fmap.penalties import coupling_loss
+
+    g = torch.Generator().manual_seed(0)
+    V, K = 40, 6
+    evecs_1 = torch.linalg.qr(torch.randn(V, K, generator=g, dtype=torch.float64))[0][None]
+    mass = torch.ones(1, V, dtype=torch.float64)
+    perm = torch.randperm(V, generator=g)
+    evecs_2 = evecs_1[:, perm]  # shape 2 = shape 1 with its vertices permuted
+    feats_1 = torch.eye(V, dtype=torch.float64)[None]  # distinct unit features per vertex
+    feats_2 = feats_1[:, perm]
+    C_true = torch.eye(K, dtype=torch.float64)[None]  # identical bases in permuted order
+    tight = coupling_loss(C_true, C_true, feats_1, feats_2, evecs_1, mass, evecs_2, mass, tau=0.01)
+    assert float(tight) < 1e-12
+    wrong = -C_true
+    assert float(coupling_loss(wrong, wrong, feats_1, feats_2, evecs_1, mass, evecs_2, mass, tau=0.01)) > 1.0
+    # padding (zero mass) vertices take no part
+    pad = lambda t: torch.nn.functional.pad(t, (0, 0, 0, 5))  # noqa: E731
+    padded = coupling_loss(C_true, C_true, pad(feats_1), pad(feats_2), pad(evecs_1),
+                           torch.nn.functional.pad(mass, (0, 5)), pad(evecs_2), torch.nn.functional.pad(mass, (0, 5)),
+                           tau=0.01)
+    assert float(padded) < 1e-12

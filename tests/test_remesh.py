@@ -250,3 +250,43 @@ def test_transfer_vertex_values_linear_and_shapes(torus):
     assert np.allclose(uv, pts @ a + b)
     scal = transfer_vertex_values(f, tri, bary, v[:, 0])
     assert scal.shape == (100,) and np.allclose(scal, pts[:, 0])
+
+
+def _principal(v):
+    c = v - v.mean(axis=0)
+    return np.linalg.eigh(c.T @ c)[1][:, -1]
+
+
+@pytest.fixture(scope="module")
+def capsule():
+    """An elongated closed surface (principal axis z)."""
+    s = trimesh.creation.capsule(height=2.0, radius=0.5, count=[48, 48])
+    return np.asarray(s.vertices, dtype=np.float64), np.asarray(s.faces, dtype=np.int64)
+
+
+def test_graded_remesh_is_denser_on_one_half(capsule):
+    v0, f0 = capsule
+    v, f = remesh(v0, f0, target_vertices=3000, style="graded")
+    _check_remesh_output(v0, f0, v, f, 3000)
+    height = v @ _principal(v0)
+    counts = sorted([(height > np.median(v0 @ _principal(v0))).sum(), (height <= np.median(v0 @ _principal(v0))).sum()])
+    assert counts[1] > 2.5 * counts[0], counts  # the two halves have equal areas
+
+
+def test_anisotropic_remesh_elongates_triangles_along_the_principal_axis(capsule):
+    v0, f0 = capsule
+    axis = _principal(v0)
+    ratios = {}
+    for style in ("isotropic", "anisotropic"):
+        v, f = remesh(v0, f0, target_vertices=3000, style=style)
+        assert is_closed_manifold(v, f) and abs(surface_area(v, f) / surface_area(v0, f0) - 1.0) < 0.02
+        edges = v[f] - v[np.roll(f, 1, axis=1)]
+        along = np.abs(edges @ axis)
+        across = np.linalg.norm(edges - (edges @ axis)[..., None] * axis, axis=-1)
+        ratios[style] = along.mean() / across.mean()
+    assert ratios["anisotropic"] > 1.5 * ratios["isotropic"], ratios
+
+
+def test_unknown_remesh_style_is_rejected(sphere):
+    with pytest.raises(ValueError, match="style"):
+        remesh(*sphere, target_vertices=500, style="wobbly")

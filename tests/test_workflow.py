@@ -324,3 +324,50 @@ def test_report_of_methods_without_training_needs_only_the_test_shapes(tmp_path)
     project = make_project(tmp_path, config)
     jobs = planned_jobs(project, "results/synthetic")
     assert "train" not in jobs and jobs["cache"] == 2 and jobs["evaluate"] == 1 and jobs["report"] == 1
+
+
+def test_diffusion_methods_plan_operators_only_where_needed(tmp_path):
+    config = small_config()
+    config["evaluate"]["methods"] = ["diffusion_sub", "diffusion_all_icp", "fmap_basic"]
+    config["diffusion"] = {"descriptor": "wks", "preset": "smoke",
+                           "model": {"backbone": "diffusion", "n_blocks": 2, "diffusion_k": 40, "k_eig": 20}}
+    config["presets"]["smoke"]["n_samples"] = 0
+    project = make_project(tmp_path, config)
+    jobs = planned_jobs(project, "results/synthetic")
+    # every shape is a training shape of diffusion_all; no SURFMNet model is trained
+    assert jobs["operators"] == 5 and jobs["train_diffusion"] == 2 and "train" not in jobs
+    assert jobs["evaluate"] == 3
+    # the resmlp methods need no operators
+    config["evaluate"]["methods"] = ["surfmnet_sub"]
+    (project / "config" / "config.yaml").write_text(yaml.safe_dump(config))
+    assert "operators" not in planned_jobs(project, "results/synthetic")
+    # a diffusion basis larger than what preprocessing stores is named, only where it is needed
+    config["evaluate"]["methods"] = ["diffusion_sub"]
+    config["diffusion"]["model"]["diffusion_k"] = 128
+    (project / "config" / "config.yaml").write_text(yaml.safe_dump(config))
+    proc = snakemake(project, "-n", "results/synthetic", check=False)
+    assert proc.returncode != 0 and "diffusion.model.diffusion_k" in proc.stdout + proc.stderr
+
+
+def test_protocol_and_remeshing_studies_plan(tmp_path):
+    import trimesh
+
+    config = small_config()
+    config["evaluate"]["methods"] = ["surfmnet_sub"]
+    config["studies"]["protocols"] = {"methods": ["surfmnet_sub"]}
+    config["datasets"]["synthetic_graded"] = {"path": "data/other", "models_from": "synthetic",
+                                              "ground_truth": "none", "remesh": {"target_vertices": 400,
+                                                                                  "style": "graded"},
+                                              "split": {"test": [3, 5]}}
+    config["studies"]["remeshing"] = {"datasets": ["synthetic_graded"], "methods": ["surfmnet_sub"]}
+    project = make_project(tmp_path, config)
+    (project / "data" / "other" / "off").mkdir(parents=True)
+    for i in range(5):
+        trimesh.creation.icosphere(2).export(project / "data" / "other" / "off" / f"shape_{i:03d}.off")
+    jobs = planned_jobs(project, "results/studies/synthetic/protocols.md")
+    assert jobs["geodesics_dijkstra"] == 2 and jobs["evaluate_ordered_pairs"] == 1 and jobs["protocol_study"] == 1
+    out = snakemake(project, "-n", "results/studies/synthetic/remeshing.md").stdout
+    jobs = planned_jobs(project, "results/studies/synthetic/remeshing.md")
+    # one model (trained on synthetic), evaluated on both datasets; the remeshed copy trains nothing
+    assert jobs["train"] == 1 and jobs["evaluate"] == 2 and jobs["remeshing_study"] == 1
+    assert "results/models/synthetic_graded" not in out and "results/cache/synthetic_graded/shape_003.h5" in out

@@ -149,9 +149,12 @@ def _remesh_once(verts: np.ndarray, faces: np.ndarray, length: float, iterations
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=verts, face_matrix=faces.astype(np.int32)))
     ms.meshing_remove_unreferenced_vertices()
+    # every parameter is passed: pymeshlab keeps a filter's last values between calls (a
+    # `selectedonly=True` from a graded remeshing would otherwise leave the next mesh untouched)
     ms.meshing_isotropic_explicit_remeshing(
         iterations=int(iterations),
         adaptive=style == "adaptive",
+        selectedonly=False,
         targetlen=pymeshlab.PureValue(float(length)),
         # reprojection keeps every new vertex on the input surface; carry_correspondence relies on it
         reprojectflag=True,
@@ -175,7 +178,7 @@ def _refine_upper_half(verts: np.ndarray, faces: np.ndarray, length: float, iter
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=verts, face_matrix=faces.astype(np.int32),
                                f_scalar_array=upper.astype(np.float64)))
     ms.compute_selection_by_condition_per_face(condselect="fq > 0.5")
-    ms.meshing_isotropic_explicit_remeshing(iterations=int(iterations), selectedonly=True,
+    ms.meshing_isotropic_explicit_remeshing(iterations=int(iterations), selectedonly=True, adaptive=False,
                                             targetlen=pymeshlab.PureValue(float(length)), reprojectflag=True,
                                             checksurfdist=True)
     ms.meshing_remove_unreferenced_vertices()

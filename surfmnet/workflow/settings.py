@@ -27,7 +27,7 @@ def diffusion_fields(config: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def basis_sizes(config: Mapping[str, Any], preset: Mapping[str, Any], stored: int,
-                dataset: str | None = None, studies: bool = False) -> dict[str, int]:
+                dataset: str | None = None, studies: bool = False, diffusion: bool = False) -> dict[str, int]:
     """Every basis size a dataset's run uses, resolved in one place.
 
     Parameters
@@ -37,14 +37,17 @@ def basis_sizes(config: Mapping[str, Any], preset: Mapping[str, Any], stored: in
     stored : eigenpairs preprocessing stores for the dataset (``preprocess.k_eig``, or the
         dataset's ``preprocess`` override)
     studies : also resolve (and check) the K-sensitivity study's largest K
+    diffusion : also resolve (and check) the DiffusionNet methods' bases (only a run that trains
+        them needs ``diffusion.model.diffusion_k`` eigenpairs)
 
     Returns
     -------
     dict with ``stored``; ``model`` (the network's K: ``presets.<name>.k_eig``, else
     ``model.k_eig``); ``fmap`` (Fmap Basic / Fmap Ours Opt: ``evaluate.fmap_k``, else the
     model's K); ``zoomout`` (ZoomOut's final K: ``evaluate.zoomout.k_final`` clamped to what is
-    stored); ``diffusion_fmap`` and ``diffusion`` (the DiffusionNet methods' map basis and
-    diffusion basis); with ``studies``, ``studies`` (the largest of ``studies.k_values``).
+    stored); with ``diffusion``, ``diffusion_fmap`` and ``diffusion`` (the DiffusionNet methods'
+    map basis and diffusion basis); with ``studies``, ``studies`` (the largest of
+    ``studies.k_values``).
 
     Raises
     ------
@@ -58,11 +61,12 @@ def basis_sizes(config: Mapping[str, Any], preset: Mapping[str, Any], stored: in
     sizes["fmap"] = int(fmap_k) if fmap_k else sizes["model"]
     sizes["zoomout"] = min(int(config["evaluate"]["zoomout"]["k_final"]), sizes["stored"])
     checks = [("model", model_key), ("fmap", "evaluate.fmap_k")]
-    diffusion = diffusion_fields(config)
-    diffusion_preset = config["presets"].get(config["diffusion"]["preset"], {})
-    sizes["diffusion_fmap"] = int(diffusion_preset.get("k_eig", diffusion["k_eig"]))
-    sizes["diffusion"] = int(diffusion_preset.get("diffusion_k", diffusion["diffusion_k"]))
-    checks += [("diffusion_fmap", "diffusion.model.k_eig"), ("diffusion", "diffusion.model.diffusion_k")]
+    if diffusion:
+        fields = diffusion_fields(config)
+        diffusion_preset = config["presets"].get(config["diffusion"]["preset"], {})
+        sizes["diffusion_fmap"] = int(diffusion_preset.get("k_eig", fields["k_eig"]))
+        sizes["diffusion"] = int(diffusion_preset.get("diffusion_k", fields["diffusion_k"]))
+        checks += [("diffusion_fmap", "diffusion.model.k_eig"), ("diffusion", "diffusion.model.diffusion_k")]
     if studies:
         sizes["studies"] = max(config["studies"]["k_values"], default=sizes["model"])
         checks.append(("studies", "studies.k_values"))

@@ -169,10 +169,18 @@ def preset(wildcards):
     return named_preset(config, config["train"]["preset"], "train.preset")
 
 
-def k_sizes(wildcards, chosen=None, studies=False):
+def k_sizes(wildcards, chosen=None, studies=False, diffusion=False):
     """Every basis size of the wildcards' dataset (surfmnet.workflow.settings.basis_sizes)."""
     ds = dataset_of(wildcards)
-    return basis_sizes(config, chosen or preset(wildcards), ds.preprocess["k_eig"], ds.name, studies=studies)
+    return basis_sizes(
+        config, chosen or preset(wildcards), ds.preprocess["k_eig"], ds.name, studies=studies, diffusion=diffusion
+    )
+
+
+def diffusion_preset(wildcards):
+    """The DiffusionNet methods' preset, once their bases are checked against the stored eigenpairs."""
+    k_sizes(wildcards, diffusion=True)
+    return named_preset(config, config["diffusion"]["preset"], "diffusion.preset")
 
 
 def optimisation_k(wildcards):

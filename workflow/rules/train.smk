@@ -44,7 +44,7 @@ use rule train as train_diffusion with:
     params:
         code=code("train"),
         model=diffusion_model(),
-        preset=lambda w: named_preset(config, config["diffusion"]["preset"], "diffusion.preset"),
+        preset=diffusion_preset,
         seed=config["train"]["seed"],
         descriptor=config["diffusion"]["descriptor"],
         device=config["train"]["device"],

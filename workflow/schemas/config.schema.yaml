@@ -331,11 +331,12 @@ properties:
           properties:
             target_vertices: {type: integer, minimum: 100}
             style:
-              enum: [isotropic, adaptive, anisotropic]
+              enum: [isotropic, adaptive, anisotropic, graded]
               default: isotropic
               description: >
-                isotropic (uniform edges), adaptive (MeshLab's curvature-adaptive density) or
-                anisotropic (triangles elongated 2:1 along the principal axis)
+                isotropic (uniform edges), adaptive (MeshLab's curvature-adaptive density),
+                anisotropic (triangles elongated 2:1 along the principal axis) or graded (one half of
+                the surface ~5x denser than the other; surfmnet/geometry/remesh.py)
         preset:
           description: training preset for this dataset (overrides train.preset)
           type: string
