@@ -61,7 +61,7 @@ diffusion:
   preset: diffusion_cpu
   model: {backbone: diffusion, n_blocks: 4, width: 128, out_dim: 128, diffusion_k: 128, k_eig: 30,
           enabled: [true, true, true, false], e3_evals: normalised, weights: [1.0e+3, 1.0e+3, 1.0e+3, 1.0e+5],
-          coupling_weight: 0.0}
+          fmap_lambda: 0.01, coupling_weight: 0.0}
 
 evaluate:
   # opt-in (seconds per pair on a CPU, see the README): `_zo` (ZoomOut), the baselines fmap_basic,

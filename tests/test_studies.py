@@ -81,3 +81,44 @@ def test_correlation_of_a_loss_that_tracks_the_error(tmp_path):
     assert result["pearson_r"] > 0.9
     assert result["per_pair"]["spearman_rho"] == pytest.approx(-1.0) and result["per_pair"]["step"] == 100
     assert json.loads((tmp_path / "c.json").read_text())["steps"] == [20, 40, 60, 80, 100]
+
+
+def _pairs_eval(root, name, pair_means, n_points=10):
+    """An eval folder with pairs.csv and errors.npz: each pair's errors are constant at its mean."""
+    folder = root / name
+    folder.mkdir(parents=True)
+    with open(folder / "pairs.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=["source", "target", "mean"])
+        writer.writeheader()
+        writer.writerows({"source": a, "target": b, "mean": m} for (a, b), m in pair_means.items())
+    np.savez(folder / "errors.npz", errors=np.repeat(list(pair_means.values()), n_points),
+             pairs=np.asarray([f"{a}__{b}" for a, b in pair_means]))
+    return folder
+
+
+def test_protocol_report_pools_over_points_and_quotes_published_figures(tmp_path):
+    from surfmnet.evaluation.studies import protocol_report
+
+    ours = _pairs_eval(tmp_path, "ours", {("a", "b"): 0.02, ("a", "c"): 0.04})
+    ordered = _pairs_eval(tmp_path, "ordered", {("a", "a"): 0.0, ("a", "b"): 0.03, ("b", "a"): 0.03})
+    rows = protocol_report(tmp_path / "p.md", tmp_path / "p.csv", {"m": ours}, {"m": ordered}, "d",
+                           published={"X": {"value": 0.016, "source": "somewhere"}})
+    assert rows[0]["ours_mean"] == pytest.approx(0.03) and rows[0]["ulrssm_mean"] == pytest.approx(0.02)
+    assert rows[0]["ours_pairs"] == 2 and rows[0]["ulrssm_pairs"] == 3
+    text = (tmp_path / "p.md").read_text()
+    assert "| m (measured) | 30.0 | 20.0 |" in text and "X (quoted: somewhere)" in text and "16.0" in text
+
+
+def test_remeshing_report_compares_the_pairs_both_datasets_hold(tmp_path):
+    from surfmnet.evaluation.studies import remeshing_report
+
+    reference = _pairs_eval(tmp_path, "ref", {("a", "b"): 0.02, ("a", "c"): 0.04, ("b", "c"): 0.5})
+    variant = _pairs_eval(tmp_path, "var", {("a", "b"): 0.03, ("a", "c"): 0.06})
+    rows = remeshing_report(tmp_path / "r.md", tmp_path / "r.csv", {"m": reference}, {"v": {"m": variant}}, "d",
+                            descriptions={"v": "graded remeshing"})
+    assert rows[0]["n_pairs"] == 2 and rows[0]["reference"] == pytest.approx(0.03)
+    assert rows[0]["ratio"] == pytest.approx(1.5)
+    assert "graded remeshing" in (tmp_path / "r.md").read_text()
+    with pytest.raises(ValueError, match="no test pair in common"):
+        remeshing_report(tmp_path / "r2.md", tmp_path / "r2.csv", {"m": reference},
+                         {"v": {"m": _pairs_eval(tmp_path, "other", {("x", "y"): 0.1})}}, "d")

@@ -28,7 +28,12 @@ def small_config(**overrides) -> dict:
     config["datasets"]["synthetic"]["preset"] = "smoke"
     config["presets"]["smoke"] = {"batch_size": 2, "n_steps": 20, "lr": 1e-3, "n_samples": 300, "checkpoint_every": 10}
     config["evaluate"]["methods"] = ["surfmnet_sub", "surfmnet_sub_icp", "surfmnet_all", "surfmnet_all_zo",
-                                     "fmap_basic", "fmap_ours_opt_all"]
+                                     "fmap_basic", "fmap_ours_opt_all", "diffusion_sub_icp"]
+    config["presets"]["smoke_diffusion"] = {"batch_size": 1, "n_steps": 20, "lr": 1e-3, "n_samples": 0,
+                                            "checkpoint_every": 10}
+    config["diffusion"] = {**config["diffusion"], "preset": "smoke_diffusion",
+                           "model": {**config["diffusion"]["model"], "width": 32, "out_dim": 32, "n_blocks": 2,
+                                     "diffusion_k": 40, "k_eig": 20}}
     config["evaluate"]["fmap_basic_iters"] = 10
     config["evaluate"]["fmap_k"] = None  # the preset's K: the small caches hold 40 eigenfunctions
     for key, value in overrides.items():
@@ -79,7 +84,7 @@ def test_dry_run_plans_every_stage(tmp_path):
     jobs = planned_jobs(project)
     assert jobs["synthetic_shape"] == 5 and jobs["prepare_mesh"] == 5 and jobs["spectral"] == 5
     assert jobs["cache"] == 5 and jobs["geodesics"] == 2  # test shapes only
-    assert jobs["train"] == 2 and jobs["evaluate"] == 6 and jobs["report"] == 1
+    assert jobs["train"] == 2 and jobs["evaluate"] == 7 and jobs["report"] == 1 and jobs["train_diffusion"] == 1
 
 
 def test_bad_config_is_rejected_with_a_clear_message(tmp_path):
@@ -153,7 +158,8 @@ def test_preprocessing_then_full_run_on_synthetic_data(tmp_path):
     assert set(summary["methods"]) == set(small_config()["evaluate"]["methods"])
     for stats in summary["methods"].values():
         assert stats["n_pairs"] == 1 and 0 <= stats["mean"] <= stats["p95"] <= stats["max"]
-    for name in ("errors.csv", "curves.csv", "curves.png", "table.md", "runtime.md", "training_surfmnet_sub.png"):
+    for name in ("errors.csv", "curves.csv", "curves.png", "table.md", "runtime.md", "training_surfmnet_sub.png",
+                 "training_diffusion_sub.png"):
         assert (out / name).is_file(), name
     # the training log carries each weighted term and, every `grad_norm_every` steps, its gradient norm
     log = (project / "results" / "models" / "synthetic" / "surfmnet_sub.csv").read_text().splitlines()
@@ -303,7 +309,7 @@ def test_config_defaults_come_from_the_schema_and_mistakes_name_the_key(tmp_path
     del config["evaluate"]["icp_iters"]  # a default from the schema
     del config["studies"]
     project = make_project(tmp_path, config)
-    assert planned_jobs(project)["evaluate"] == 6
+    assert planned_jobs(project)["evaluate"] == 7
     for key, value, expected in [
         ("train", {"preset": "nope"}, "train.preset"),
         ("evaluate", {"methods": ["surfmnet_sub", "magic"]}, "evaluate.methods[1]"),

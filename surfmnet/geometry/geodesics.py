@@ -55,8 +55,15 @@ def _distance_function(verts: np.ndarray, faces: np.ndarray, method: str) -> Cal
         lengths = np.linalg.norm(verts[edges[:, 0]] - verts[edges[:, 1]], axis=1)
         graph = sp.csr_matrix((lengths, (edges[:, 0], edges[:, 1])), shape=(len(verts), len(verts)))
 
+        block: dict[int, np.ndarray] = {}
+
         def shortest_paths(i: int) -> np.ndarray:
-            return dijkstra(graph, directed=False, indices=int(i))
+            # sources come in order: solve 256 at a time in one C call, not one Python call each
+            if int(i) not in block:
+                block.clear()
+                rows = np.arange(int(i), min(int(i) + 256, len(verts)))
+                block.update(zip(rows.tolist(), dijkstra(graph, directed=False, indices=rows)))
+            return block[int(i)]
 
         return shortest_paths
     raise ValueError(f"unknown geodesic method {method!r}; use one of {GEODESIC_METHODS}")
