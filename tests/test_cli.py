@@ -36,3 +36,29 @@ def test_cli_match(dataset, tmp_path):
                           "--model", str(tmp_path / "m.pt"), "-o", str(out)], capture_output=True, text=True)
     assert bad.returncode == 1 and "nope.off: file does not exist" in bad.stderr and "Traceback" not in bad.stderr
 
+
+
+def test_cli_match_with_a_diffusion_model_agrees_with_the_workflow(dataset, tmp_path):
+    from surfmnet.evaluation.evaluate import evaluate_method
+    from surfmnet.workflow.stages import build_operators
+
+    root, caches, geodesics = dataset
+    ops = {}
+    for name in ("shape_000", "shape_001", *TEST):
+        ops[name] = tmp_path / f"{name}.ops.h5"
+        build_operators(caches[name], ops[name])
+    model = SurfmnetConfig(backbone="diffusion", n_blocks=2, width=16, out_dim=16, diffusion_k=40, k_eig=20,
+                           n_samples=0, fmap_lambda=0.01, enabled=(True, True, True, False))
+    train([caches["shape_000"], caches["shape_001"]], tmp_path / "m.pt", tmp_path / "l.csv", model,
+          quick_config(n_steps=3, batch_size=1, n_samples=0, descriptor="wks"), progress=False,
+          operator_paths=[ops["shape_000"], ops["shape_001"]])
+    src, tgt = root / "data" / "off" / f"{TEST[0]}.off", root / "data" / "off" / f"{TEST[1]}.off"
+    out = tmp_path / "map.txt"
+    proc = subprocess.run([sys.executable, "-m", "surfmnet.cli", "match", str(src), str(tgt), "--model",
+                           str(tmp_path / "m.pt"), "-o", str(out)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    evaluate_method("diffusion_sub", tmp_path / "m.pt", {n: caches[n] for n in TEST}, geodesics, [TEST],
+                    tmp_path / "eval", progress=False, operator_paths=ops)
+    workflow_map = np.loadtxt(tmp_path / "eval" / "maps" / f"{TEST[0]}__{TEST[1]}.txt", dtype=np.int64)
+    # the same preprocessing and network on the fly: the same map up to float noise
+    assert np.mean(np.loadtxt(out, dtype=np.int64) == workflow_map) > 0.95
