@@ -41,8 +41,9 @@ presets:
   # cpu_paper: the cpu schedule with the paper's reading of the loss (the `model` section); the base of
   # the training study's variants
   cpu_paper: {batch_size: 4, n_steps: 1000, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 100}
-  # diffusion_cpu: the DiffusionNet methods' schedule (whole shapes, one pair per step)
-  diffusion_cpu: {batch_size: 1, n_steps: 2000, lr: 1.0e-3, n_samples: 0, checkpoint_every: 100}
+  # diffusion_cpu: the DiffusionNet methods' schedule (whole shapes, one pair per step; README,
+  # "DiffusionNet backbone")
+  diffusion_cpu: {batch_size: 1, n_steps: 900, lr: 1.0e-3, n_samples: 0, checkpoint_every: 100}
   quick: {batch_size: 4, n_steps: 250, lr: 1.0e-3, n_samples: 600, k_eig: 30, checkpoint_every: 50}
   smoke: {batch_size: 2, n_steps: 60, lr: 1.0e-3, n_samples: 500, checkpoint_every: 20}
 
@@ -61,7 +62,7 @@ diffusion:
   preset: diffusion_cpu
   model: {backbone: diffusion, n_blocks: 4, width: 128, out_dim: 128, diffusion_k: 128, k_eig: 30,
           enabled: [true, true, true, false], e3_evals: normalised, weights: [1.0e+3, 1.0e+3, 1.0e+3, 1.0e+5],
-          fmap_lambda: 0.01, coupling_weight: 0.0}
+          fmap_lambda: 0.01, coupling_weight: 1000.0}
 
 evaluate:
   # opt-in (seconds per pair on a CPU, see the README): `_zo` (ZoomOut), the baselines fmap_basic,
