@@ -29,3 +29,24 @@ def test_shape_names_are_constrained(tmp_path):
     with pytest.raises(ValueError, match="shape names"):
         resolve_dataset("d", None, tmp_path)
 
+
+
+def test_models_from_and_remesh_style_and_ordered_pairs(tmp_path):
+    from surfmnet.workflow.datasets import resolve_datasets
+
+    folder = tmp_path / "data" / "blobs" / "off"
+    folder.mkdir(parents=True)
+    for i in range(4):
+        trimesh.creation.icosphere(1).export(folder / f"b{i}.off")
+    config = {"data_dir": "data", "datasets": {
+        "blobs": {"split": {"train": [0, 2], "test": [2, 4]}},
+        "blobs_graded": {"path": "data/blobs", "models_from": "blobs", "split": {"test": [2, 4]},
+                         "remesh": {"target_vertices": 300, "style": "graded"}}}}
+    datasets = resolve_datasets(config, root=tmp_path)
+    graded = datasets["blobs_graded"]
+    assert graded.models_from == "blobs" and graded.remesh_style == "graded" and graded.remesh_target == 300
+    assert graded.ordered_pairs() == [("b2", "b2"), ("b2", "b3"), ("b3", "b2"), ("b3", "b3")]
+    assert datasets["blobs"].remesh_style == "isotropic" and datasets["blobs"].models_from is None
+    config["datasets"]["blobs_graded"]["models_from"] = "nowhere"
+    with pytest.raises(ValueError, match="models_from 'nowhere'"):
+        resolve_datasets(config, root=tmp_path)
