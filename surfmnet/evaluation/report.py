@@ -32,7 +32,7 @@ def field_results(dataset: str) -> dict[str, dict[str, Any]]:
     """Published figures of later methods on ``dataset`` (surfmnet/data/field_results.json), as
     ``{name: {"value": float, "source": str}}``; empty where none are recorded."""
     data = json.loads(resources.files("surfmnet").joinpath("data/field_results.json").read_text())
-    short = "quoted from Cao et al. 2023"
+    short = "Cao et al. 2023"
     return {name: {"value": value, "source": short} for name, value in data.get(dataset, {}).items()}
 
 
