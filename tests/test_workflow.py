@@ -196,14 +196,15 @@ def test_interrupted_run_resumes_without_redoing_finished_jobs(tmp_path, sig):
     import signal
     import time
 
-    # 10 shapes: after 3 caches land, 7 remain, more than 2 cores can finish between the check and the
-    # signal however loaded the machine is
+    # 10 shapes on one core: after 3 caches land, 7 remain, each a job of a second or more (a Python
+    # process start), far more than can finish between the check and the signal however loaded the
+    # machine is
     config = small_config()
     config["datasets"]["synthetic"]["generator"]["n_shapes"] = 10
     config["datasets"]["synthetic"]["split"] = {"train": [0, 8], "test": [8, 10]}
     project = make_project(tmp_path, config)
     caches = project / "results" / "cache" / "synthetic"
-    proc = subprocess.Popen([*SNAKEMAKE, "--cores", "2", "results/cache/synthetic.done"], cwd=project,
+    proc = subprocess.Popen([*SNAKEMAKE, "--cores", "1", "results/cache/synthetic.done"], cwd=project,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 300
     while len(list(caches.glob("*.h5"))) < 2 and time.time() < deadline and proc.poll() is None:
@@ -216,7 +217,7 @@ def test_interrupted_run_resumes_without_redoing_finished_jobs(tmp_path, sig):
     existing = sorted((p.stat().st_mtime_ns, p) for p in caches.glob("*.h5"))
     assert 3 <= len(existing) < 10
     # a job whose file landed just before the signal may not yet be recorded as finished by Snakemake
-    # and is rightly redone: with 2 cores at most the 2 newest; every older job must be kept
+    # and is rightly redone: at most the newest (one core), 2 allowed; every older job must be kept
     finished = {p: m for m, p in existing[:-2]}
     for h5 in (project / "results").rglob("*.h5"):  # atomic writes: no half-written file anywhere
         with h5py.File(h5) as fh:
