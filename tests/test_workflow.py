@@ -213,9 +213,12 @@ def test_interrupted_run_resumes_without_redoing_finished_jobs(tmp_path, sig):
     while len(list(caches.glob("*.h5"))) < 3 and time.time() < deadline and proc.poll() is None:
         time.sleep(0.2)
     os.killpg(proc.pid, getattr(signal, sig))
-    proc.wait(timeout=60)
+    proc.wait(timeout=120)
     existing = sorted((p.stat().st_mtime_ns, p) for p in caches.glob("*.h5"))
-    assert 3 <= len(existing) < 10
+    # SIGKILL stops the run where it is; after SIGINT Snakemake shuts down on its own schedule and has
+    # been seen (on a loaded machine) to finish the remaining jobs first: what must hold either way is
+    # that nothing finished is redone and no file is half-written
+    assert 3 <= len(existing) < 10 if sig == "SIGKILL" else 3 <= len(existing) <= 10
     # a job whose file landed just before the signal may not yet be recorded as finished by Snakemake
     # and is rightly redone: at most the newest (one core), 2 allowed; every older job must be kept
     finished = {p: m for m, p in existing[:-2]}
