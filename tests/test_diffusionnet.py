@@ -192,3 +192,26 @@ def test_diffusion_model_needs_its_operators(dataset, tmp_path):
                         tmp_path / "eval", progress=False)
     with pytest.raises(ValueError, match="whole shapes"):
         SurfmnetConfig(**{**DIFFUSION, "n_samples": 500})
+
+
+def test_sampled_coupling_is_the_full_term_when_every_vertex_is_drawn(dataset, operators):
+    from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
+    from surfmnet.methods.training import load_shapes, sample_batch
+
+    root, caches, _ = dataset
+    names = ["shape_000", "shape_001"]
+    shapes = load_shapes([caches[n] for n in names], 20, "wks", 100, torch.device("cpu"),
+                         [operators[n] for n in names], 40)
+    V = min(len(s.mass) for s in shapes)
+    losses = {}
+    for samples in (0, V, V // 2):
+        torch.manual_seed(0)
+        model = SURFMNet(SurfmnetConfig(**{**DIFFUSION, "in_dim": 100, "coupling_weight": 1.0,
+                                           "coupling_samples": samples}))
+        batch = sample_batch(shapes, 1, 0, torch.Generator().manual_seed(1))
+        with torch.no_grad():
+            losses[samples] = float(model.loss(batch, torch.Generator().manual_seed(2))["coupling"])
+    # drawing V of V vertices is a permutation: the same term (the shapes differ in size by a few
+    # vertices, so only the smaller one is complete)
+    assert losses[V] == pytest.approx(losses[0], rel=0.2)
+    assert np.isfinite(losses[V // 2]) and losses[V // 2] > 0

@@ -16,7 +16,7 @@ import torch
 import torch.nn as nn
 from torch import Tensor
 
-from surfmnet.fmap.layer import _check_spectral, project, solve_fmap, solve_fmap_laplacian
+from surfmnet.fmap.layer import _check_spectral, project, solve_fmap, solve_fmap_laplacian, subsample_vertices
 from surfmnet.fmap.penalties import (
     bijectivity_loss,
     coupling_loss,
@@ -68,6 +68,10 @@ class SurfmnetConfig:
     coupling_weight, coupling_tau : float
         Weight (0: off, as SURFMNet) and softmax temperature of the spatial-spectral coupling
         term, see :func:`surfmnet.fmap.penalties.coupling_loss`.
+    coupling_samples : int
+        Vertices per shape the coupling term's soft map is computed on, drawn at random each step
+        (0: every vertex). Its cost is quadratic in this number; the sampled mass is rescaled by
+        V/n, as :func:`surfmnet.fmap.layer.subsample_vertices` does.
     activation : str
         ``"elu"`` -- the paper's text (FMNet: residual FC layers with ELUs), no normalisation;
         ``"relu_bn"`` -- the authors' released code: FC-BN-ReLU-FC-BN, skip, ReLU.
@@ -115,6 +119,7 @@ class SurfmnetConfig:
     fmap_lambda: float = 0.0
     coupling_weight: float = 0.0
     coupling_tau: float = 0.07
+    coupling_samples: int = 0
     activation: str = "elu"
     bn_running_stats: bool = False
     k_eig: int = 120
@@ -153,6 +158,8 @@ class SurfmnetConfig:
             raise ValueError("width, out_dim and diffusion_k must be positive")
         if self.fmap_lambda < 0:
             raise ValueError(f"fmap_lambda must be >= 0, got {self.fmap_lambda}")
+        if self.coupling_samples < 0:
+            raise ValueError(f"coupling_samples must be >= 0, got {self.coupling_samples}")
         if self.coupling_weight < 0 or self.coupling_tau <= 0:
             raise ValueError("coupling_weight must be >= 0 and coupling_tau > 0")
         if self.backbone == "diffusion" and self.n_samples:
@@ -396,8 +403,14 @@ class SURFMNet(nn.Module):
         )
         kw: dict[str, Any] = {}
         if self.config.coupling_weight > 0:
-            kw["coupling"] = coupling_loss(C_12, C_21, T_1, T_2, self._basis(batch["evecs_1"]), batch["mass_1"],
-                                           self._basis(batch["evecs_2"]), batch["mass_2"], self.config.coupling_tau)
+            sides = [(T_1, self._basis(batch["evecs_1"]), batch["mass_1"]),
+                     (T_2, self._basis(batch["evecs_2"]), batch["mass_2"])]
+            n = self.config.coupling_samples
+            if n and min(side[2].shape[1] for side in sides) > n:
+                sides = [subsample_vertices(n, evecs, mass, feats, generator) for feats, evecs, mass in sides]
+                sides = [(feats, evecs, mass) for evecs, mass, feats in sides]
+            (F_1, P_1, m_1), (F_2, P_2, m_2) = sides
+            kw["coupling"] = coupling_loss(C_12, C_21, F_1, F_2, P_1, m_1, P_2, m_2, self.config.coupling_tau)
         if self.config.enabled[2]:
             evals_1, evals_2 = batch["evals_1"][:, :K], batch["evals_2"][:, :K]
             if self.config.e3_evals == "normalised":
