@@ -65,6 +65,10 @@ $defs:
       minimum: 0
       description: weight of the spatial-spectral coupling term (soft point maps vs solved maps; 0 - off)
     coupling_tau: {type: number, exclusiveMinimum: 0, description: softmax temperature of the coupling term}
+    coupling_samples:
+      type: integer
+      minimum: 0
+      description: vertices per shape the coupling term's soft map uses, drawn each step (0 - every vertex)
 properties:
   default_datasets:
     description: datasets `snakemake --cores 2` (no target) builds results/<d> for
@@ -169,6 +173,7 @@ properties:
         fmap_lambda: {$ref: "#/$defs/model_fields/fmap_lambda"}
         coupling_weight: {$ref: "#/$defs/model_fields/coupling_weight"}
         coupling_tau: {$ref: "#/$defs/model_fields/coupling_tau"}
+        coupling_samples: {$ref: "#/$defs/model_fields/coupling_samples"}
   model:
     description: the SURFMNet network and loss (the `paper` reading by default)
     type: object
@@ -192,6 +197,7 @@ properties:
       fmap_lambda: {$ref: "#/$defs/model_fields/fmap_lambda", default: 0.0}
       coupling_weight: {$ref: "#/$defs/model_fields/coupling_weight", default: 0.0}
       coupling_tau: {$ref: "#/$defs/model_fields/coupling_tau", default: 0.07}
+      coupling_samples: {$ref: "#/$defs/model_fields/coupling_samples", default: 0}
   diffusion:
     description: >
       the DiffusionNet methods (diffusion_sub, diffusion_all): SURFMNet's losses on DiffusionNet
@@ -224,6 +230,7 @@ properties:
           fmap_lambda: {$ref: "#/$defs/model_fields/fmap_lambda"}
           coupling_weight: {$ref: "#/$defs/model_fields/coupling_weight"}
           coupling_tau: {$ref: "#/$defs/model_fields/coupling_tau"}
+          coupling_samples: {$ref: "#/$defs/model_fields/coupling_samples"}
   evaluate:
     type: object
     additionalProperties: false
