@@ -43,7 +43,7 @@ presets:
   cpu_paper: {batch_size: 4, n_steps: 1000, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 100}
   # diffusion_cpu: the DiffusionNet methods' schedule (whole shapes, one pair per step; README,
   # "DiffusionNet backbone")
-  diffusion_cpu: {batch_size: 1, n_steps: 900, lr: 1.0e-3, n_samples: 0, checkpoint_every: 100}
+  diffusion_cpu: {batch_size: 1, n_steps: 1800, lr: 1.0e-3, n_samples: 0, checkpoint_every: 100}
   quick: {batch_size: 4, n_steps: 250, lr: 1.0e-3, n_samples: 600, k_eig: 30, checkpoint_every: 50}
   smoke: {batch_size: 2, n_steps: 60, lr: 1.0e-3, n_samples: 500, checkpoint_every: 20}
 
@@ -62,7 +62,7 @@ diffusion:
   preset: diffusion_cpu
   model: {backbone: diffusion, n_blocks: 4, width: 128, out_dim: 128, diffusion_k: 128, k_eig: 30,
           enabled: [true, true, true, false], e3_evals: normalised, weights: [1.0e+3, 1.0e+3, 1.0e+3, 1.0e+5],
-          fmap_lambda: 0.01, coupling_weight: 1000.0}
+          fmap_lambda: 0.01, coupling_weight: 1000.0, coupling_samples: 2500}
 
 evaluate:
   # opt-in (seconds per pair on a CPU, see the README): `_zo` (ZoomOut), the baselines fmap_basic,
