@@ -8,8 +8,9 @@ runs in a fresh subprocess so its peak RSS (ru_maxrss) is its own. Steps: mesh p
 eigenbasis (K=128), SHOT, all-pairs geodesics (written to HDF5 as the workflow does),
 the evaluation of one pair (fmap, p2p, geodesic error from the stored matrix), DiffusionNet's
 operators, and one DiffusionNet training step (the `diffusion` preset's network on WKS, a pair of
-two copies of the shape: median seconds of 5 steps after 2 warm-up steps), without (`diffusion_step`)
-and with (`coupled_step`, the default) the coupling term.
+two copies of the shape: median seconds of 5 steps after 2 warm-up steps), without the coupling term
+(`diffusion_step`), with it on every vertex (`coupled_step`) and on 2500 sampled vertices (`sampled_step`,
+the default).
 """
 
 from __future__ import annotations
@@ -73,7 +74,7 @@ STEP = textwrap.dedent("""
         frames = tangent_frames(d["verts"], d["faces"])
         gx, gy = gradient_operators(d["verts"], d["faces"], frames)
         write_operators(f"{work}/ops.h5", gx, gy, frames, {})
-    elif step in ("diffusion_step", "coupled_step"):
+    elif step in ("diffusion_step", "coupled_step", "sampled_step"):
         import torch
         from surfmnet.cache import read_operators
         from surfmnet.geometry.descriptors import wks
@@ -85,12 +86,14 @@ STEP = textwrap.dedent("""
         t_ = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32))
         ops = ShapeOperators(t_(s["mass"]), t_(s["evals"]), t_(s["evecs"]), sparse_tensor(gx), sparse_tensor(gy))
         feats = t_(wks(s["evals"], s["evecs"], n_energies=100))
-        # diffusion_step: the network and E1..E3; coupled_step: the `diffusion` default (regularised
-        # solve and the coupling term, whose soft map is V x V)
-        coupled = step == "coupled_step"
+        # diffusion_step: the network and E1..E3; coupled_step: + the regularised solve and the coupling
+        # term on every vertex (a V x V soft map); sampled_step: the `diffusion` default, the coupling
+        # term on 2500 sampled vertices per shape
+        coupled = step != "diffusion_step"
         cfg = SurfmnetConfig(backbone="diffusion", n_blocks=4, in_dim=100, k_eig=30, diffusion_k=128, n_samples=0,
                              enabled=(True, True, True, False), e3_evals="normalised",
-                             fmap_lambda=0.01 if coupled else 0.0, coupling_weight=1e3 if coupled else 0.0)
+                             fmap_lambda=0.01 if coupled else 0.0, coupling_weight=1e3 if coupled else 0.0,
+                             coupling_samples=2500 if step == "sampled_step" else 0)
         model = SURFMNet(cfg)
         opt = torch.optim.Adam(model.parameters(), 1e-3)
         batch = {f"{k}_{i}": v for i in "12" for k, v in (("feats", feats[None]), ("evecs", ops.evecs[None]),
@@ -98,7 +101,7 @@ STEP = textwrap.dedent("""
         times = []
         for _ in range(7):
             t0 = time.perf_counter()
-            out = model.loss(batch)
+            out = model.loss(batch, torch.Generator().manual_seed(0))
             opt.zero_grad()
             out["total"].backward()
             opt.step()
@@ -113,7 +116,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--mesh", default=str(REPO.parent / "shared" / "data" / "FAUST" / "off" / "tr_reg_000.off"))
     parser.add_argument("--sizes", type=int, nargs="+", default=[5000, 10000, 20000])
-    all_steps = ["prepare", "eigen", "shot", "geodesics", "evaluate", "operators", "diffusion_step", "coupled_step"]
+    all_steps = ["prepare", "eigen", "shot", "geodesics", "evaluate", "operators", "diffusion_step", "coupled_step",
+                 "sampled_step"]
     parser.add_argument("--steps", nargs="+", default=all_steps, choices=all_steps,
                         help="what to measure (each needs the steps its inputs come from, e.g. "
                         "diffusion_step: prepare eigen operators)")
