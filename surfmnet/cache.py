@@ -118,9 +118,7 @@ def read_cache(path: str | os.PathLike, names: Iterable[str] = CACHE_DATASETS, k
         names = [n for n in names if n != "xyz"] + [n for n in ("verts", "mass") if n not in names]
     data, attrs = read_h5(path, names)
     if wants_xyz:
-        w = data["mass"].astype(np.float64)
-        centroid = (w[:, None] * data["verts"]).sum(axis=0) / w.sum()
-        data["xyz"] = (data["verts"] - centroid).astype(np.float32)
+        data["xyz"] = centred_xyz(data["verts"], data["mass"]).astype(np.float32)
     if k is not None and "evecs" in data:
         have = data["evecs"].shape[1]
         if have < k:
@@ -133,6 +131,12 @@ def read_cache(path: str | os.PathLike, names: Iterable[str] = CACHE_DATASETS, k
         if width != descriptor_dim:
             raise InputError(path, f"descriptor {descriptor!r} has width {width}, the model expects {descriptor_dim}")
     return data, attrs
+
+
+def centred_xyz(verts: np.ndarray, mass: np.ndarray) -> np.ndarray:
+    """The ``xyz`` descriptor: (V, 3) coordinates minus their area-weighted centroid."""
+    w = np.asarray(mass, dtype=np.float64)
+    return verts - (w[:, None] * verts).sum(axis=0) / w.sum()
 
 
 def write_operators(path: str | os.PathLike, grad_x, grad_y, frames: np.ndarray, attrs: Mapping[str, Any]) -> None:

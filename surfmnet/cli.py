@@ -21,12 +21,12 @@ logger = logging.getLogger(__name__)
 def _match(args: argparse.Namespace) -> int:
     import torch
 
+    from surfmnet.cache import centred_xyz
     from surfmnet.evaluation.evaluate import EvalShape, fmap_21_from_descriptors, learned_descriptors, write_map
     from surfmnet.fmap.convert import p2p_from_fmap
     from surfmnet.fmap.refine import icp_refine
     from surfmnet.geometry.operators import gradient_operators
-    from surfmnet.methods.training import load_model, pick_device
-    from surfmnet.networks.diffusionnet import ShapeOperators, sparse_tensor
+    from surfmnet.methods.training import load_model, operators_from_arrays, pick_device
     from surfmnet.workflow.stages import preprocess_in_memory
 
     device = pick_device(args.device)
@@ -47,18 +47,14 @@ def _match(args: argparse.Namespace) -> int:
                                     wks_energies=int(pre.get("wks_energies", 100)),
                                     hks_times=int(pre.get("hks_times", 16)))
         if descriptor == "xyz":
-            centroid = (data["mass"][:, None] * data["verts"]).sum(axis=0) / data["mass"].sum()
-            data["xyz"] = data["verts"] - centroid
+            data["xyz"] = centred_xyz(data["verts"], data["mass"])
         feats = data[descriptor].astype(np.float32)
         if feats.shape[1] != cfg.in_dim:
             raise InputError(args.model, f"model expects {descriptor} width {cfg.in_dim}, the mesh gives {feats.shape[1]}")
         s = EvalShape(str(path), data["evecs"], data["mass"], feats, None, evals=data["evals"])
         ops = None
         if diffusion:
-            grad_x, grad_y = gradient_operators(data["verts"], data["faces"])
-            t = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32))  # noqa: E731
-            ops = ShapeOperators(t(data["mass"]), t(data["evals"][:cfg.diffusion_k]),
-                                 t(data["evecs"][:, :cfg.diffusion_k]), sparse_tensor(grad_x), sparse_tensor(grad_y))
+            ops = operators_from_arrays(data, *gradient_operators(data["verts"], data["faces"]), cfg.diffusion_k)
         s.learned = learned_descriptors(model, feats, device, ops)
         shapes.append(s)
     logger.info("preprocessed both shapes in %.2fs", time.perf_counter() - t0)

@@ -157,6 +157,12 @@ def shape_operators(data: dict[str, np.ndarray], operator_path: str | os.PathLik
                     device: torch.device | str) -> ShapeOperators:
     """The diffusion backbone's operators from a cache's arrays and its operators file."""
     grad_x, grad_y = read_operators(operator_path, n_verts=len(data["mass"]))
+    return operators_from_arrays(data, grad_x, grad_y, diffusion_k, device)
+
+
+def operators_from_arrays(data: dict[str, np.ndarray], grad_x, grad_y, diffusion_k: int,
+                          device: torch.device | str = "cpu") -> ShapeOperators:
+    """:class:`ShapeOperators` (float32) from ``mass``, ``evals``, ``evecs`` and scipy gradient operators."""
     to = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32), device=device)  # noqa: E731
     return ShapeOperators(mass=to(data["mass"]), evals=to(data["evals"][:diffusion_k]),
                           evecs=to(data["evecs"][:, :diffusion_k]), grad_x=sparse_tensor(grad_x, device),
