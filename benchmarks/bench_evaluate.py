@@ -1,8 +1,9 @@
 """Testing and ICP time per pair on real caches: map extraction (nearest neighbours in the spectral
-embedding) and 10 ICP iterations, for both nearest-neighbour precisions.
+embedding) and 10 ICP iterations, for both nearest-neighbour precisions, with each ICP iteration
+fitted on every vertex (pyFM's algorithm) and on ``--icp-samples`` of them (the workflow's default).
 
     python benchmarks/bench_evaluate.py results/cache/faust_remeshed/tr_reg_080.h5 \
-        results/cache/faust_remeshed/tr_reg_081.h5 [--k 30] [--iters 10] [--repeats 3]
+        results/cache/faust_remeshed/tr_reg_081.h5 [--k 30] [--iters 10] [--repeats 3] [--icp-samples 1000]
 
 The functional map is the least-squares map of the raw SHOT descriptors (what an untrained
 identity-initialised network gives), so the timings are those of a real pair.
@@ -38,6 +39,7 @@ def main() -> None:
     parser.add_argument("--k", type=int, default=30)
     parser.add_argument("--iters", type=int, default=10)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--icp-samples", type=int, default=1000)
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -49,10 +51,13 @@ def main() -> None:
     print(f"threads {torch.get_num_threads()}, V = {len(s1['mass'])} / {len(s2['mass'])}, K = {args.k}")
     for dtype in (np.float64, np.float32):
         extract = best_time(lambda: p2p_from_fmap(C_21, s2["evecs"], s1["evecs"], dtype=dtype), args.repeats)
-        icp = best_time(lambda: icp_refine(C_21, s2["evecs"], s1["evecs"], n_iters=args.iters, dtype=dtype),
-                        args.repeats)
-        print(f"nearest neighbours in {np.dtype(dtype).name}: map extraction {extract:.3f} s, "
-              f"ICP ({args.iters} iterations at most) {icp:.3f} s, both {extract + icp:.3f} s per pair")
+        for samples in (None, args.icp_samples):
+            icp = best_time(lambda: icp_refine(C_21, s2["evecs"], s1["evecs"], n_iters=args.iters, dtype=dtype,
+                                               n_samples=samples), args.repeats)
+            fitted = "every vertex" if samples is None else f"{samples} vertices"
+            print(f"nearest neighbours in {np.dtype(dtype).name}: map extraction {extract:.3f} s, "
+                  f"ICP ({args.iters} iterations at most, fitted on {fitted}) {icp:.3f} s, "
+                  f"extraction + ICP + final extraction {2 * extract + icp:.3f} s per pair")
 
 
 if __name__ == "__main__":

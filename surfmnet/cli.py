@@ -62,7 +62,8 @@ def _match(args: argparse.Namespace) -> int:
     with torch.no_grad():
         C_21 = fmap_21_from_descriptors(s1, s2, cfg.fmap_eps, cfg.k_eig, model)
     if args.icp:
-        C_21 = icp_refine(C_21, s2.evecs[:, :cfg.k_eig], s1.evecs[:, :cfg.k_eig], n_iters=args.icp)
+        C_21 = icp_refine(C_21, s2.evecs[:, :cfg.k_eig], s1.evecs[:, :cfg.k_eig], n_iters=args.icp,
+                           n_samples=args.icp_samples or None)
     p2p_12 = p2p_from_fmap(C_21, s2.evecs[:, :cfg.k_eig], s1.evecs[:, :cfg.k_eig])
     write_map(args.output, p2p_12)
     logger.info("wrote %s: %d source vertices -> target vertices (total %.2fs)", args.output, len(p2p_12),
@@ -80,6 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--model", required=True, help="trained checkpoint, e.g. results/models/<d>/surfmnet_all.pt")
     m.add_argument("-o", "--output", required=True, help="map file: one line per source vertex, 0-based target vertex")
     m.add_argument("--icp", type=int, default=0, metavar="N", help="refine with N iterations of spectral ICP")
+    m.add_argument("--icp-samples", type=int, default=1000, metavar="N",
+                   help="vertices each ICP iteration fits its map on (0: all; the workflow's default is 1000)")
     m.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     m.set_defaults(func=_match)
     return parser

@@ -48,6 +48,15 @@ def test_fmap_from_p2p_of_permutation_is_sign_diagonal(pair, mass):
 
 
 
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_knn_query_returns_first_of_exact_ties(dtype):
+    rng = np.random.default_rng(3)
+    data = rng.standard_normal((40, 12))
+    data[[5, 17, 30]] = data[9]  # rows 5, 9, 17, 30 are the same point
+    for batch in (None, 1):
+        np.testing.assert_array_equal(knn_query(data, data[[9, 9]], batch=batch, dtype=dtype), [5, 5])
+
+
 def test_float32_nearest_neighbours_agree_with_exact_ones_but_on_near_ties():
     rng = np.random.default_rng(2)
     data, query = rng.standard_normal((2000, 30)), rng.standard_normal((500, 30))

@@ -33,6 +33,24 @@ def test_icp_matches_pyfm_and_improves_noisy_map(pair):
     assert acc0 < 0.2 and acc1 > 0.9, (acc0, acc1)
 
 
+def test_icp_on_sampled_vertices_agrees_with_full_icp(pair):
+    k = 20
+    C0 = noisy_map(pair, k, sigma=0.3, seed=2)
+    ev1, ev2 = pair["evecs_1"], pair["evecs_2"]
+    full = icp_refine(C0, ev1, ev2, n_iters=10)
+    n = ev2.shape[0] // 3
+    sampled = icp_refine(C0, ev1, ev2, n_iters=10, n_samples=n, seed=1)
+    assert np.allclose(sampled.T @ sampled, np.eye(k), atol=1e-10)
+    # fitted on a third of the vertices, the refined map still recovers the ground truth
+    assert accuracy(p2p_from_fmap(sampled, ev1, ev2), pair["perm"]) > 0.9
+    assert np.abs(sampled - full).max() < 0.1
+    # as many samples as vertices (or more) is the full algorithm
+    np.testing.assert_allclose(icp_refine(C0, ev1, ev2, n_iters=3, n_samples=ev2.shape[0]),
+                               icp_refine(C0, ev1, ev2, n_iters=3), atol=1e-12)
+    with pytest.raises(ValueError, match="underdetermined"):
+        icp_refine(C0, ev1, ev2, n_samples=k - 1)
+
+
 def test_zoomout_matches_pyfm_and_improves_noisy_map(pair):
     k0 = 8
     C0 = noisy_map(pair, k0, sigma=0.2, seed=3)

@@ -121,7 +121,8 @@ def _pairs_by_target(pairs: Iterable[tuple[str, str]]) -> list[tuple[str, str]]:
 
 def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_paths: dict[str, str | os.PathLike],
                     geodesic_paths: dict[str, str | os.PathLike], pairs: Sequence[tuple[str, str]],
-                    out_dir: str | os.PathLike, icp_iters: int = 10, device: str = "auto",
+                    out_dir: str | os.PathLike, icp_iters: int = 10, icp_samples: int | None = None,
+                    device: str = "auto",
                     descriptor: str = "shot", progress: bool = True, k_eig: int = 120,
                     zoomout_k: int | None = None, zoomout_step: int = 5, fmap_basic_iters: int = 50,
                     seed: int = 0, nn_precision: str = "float64",
@@ -134,6 +135,8 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
     model_path : checkpoint of the method's network (None for ``fmap_basic``)
     k_eig : basis size of ``fmap_basic`` and of the ``fmap_ours_opt_*`` optimisation (the
         methods that solve for the map; the network's own maps use the checkpoint's K)
+    icp_samples : vertices each ICP iteration fits its map on (default: all; see
+        :func:`surfmnet.fmap.refine.icp_refine`)
     zoomout_k, zoomout_step : final basis size (default: all stored) and step of ZoomOut (``_zo``)
     fmap_basic_iters : L-BFGS iterations of the Fmap Basic optimisation (``fmap_*``)
     nn_precision : ``float64`` (exact nearest neighbours) or ``float32`` (about twice as fast; see
@@ -204,7 +207,8 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
         post_seconds = 0.0
         if spec["refine"] == "icp":
             t = time.perf_counter()
-            C_21 = icp_refine(C_21, s2.evecs, s1.evecs, n_iters=icp_iters, dtype=nn_dtype)
+            C_21 = icp_refine(C_21, s2.evecs, s1.evecs, n_iters=icp_iters, dtype=nn_dtype,
+                               n_samples=icp_samples, seed=seed)
             p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=nn_dtype)
             post_seconds = time.perf_counter() - t
         elif spec["refine"] == "zo":
@@ -244,7 +248,7 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
     timing = {
         "method": method, "device": str(dev), "device_name": describe_device(dev), "n_pairs": len(rows),
         "n_evaluated": len(evaluated_pairs),
-        "k_eig": int(k), "nn_precision": nn_precision,
+        "k_eig": int(k), "nn_precision": nn_precision, "icp_samples": icp_samples,
         "descriptor_seconds_per_shape": descriptor_seconds,
         "test_seconds_per_pair": float(np.mean([r["seconds_test"] for r in rows])) if rows else 0.0,
         "post_seconds_per_pair": float(np.mean([r["seconds_post"] for r in rows])) if rows else 0.0,

@@ -15,8 +15,9 @@ from scipy.spatial import cKDTree
 _KDTREE_MAX_DIM = 8
 
 # Brute force works on chunks of queries whose (chunk, N) distance block holds about this many
-# float64 entries (64 MiB), so memory stays bounded for large meshes.
-_BRUTE_BLOCK = 2**23
+# entries (4 MiB in float32): a block that stays in cache makes the search 2-3x faster than
+# one of 64 MiB (benchmarks/bench_evaluate.py), and memory stays bounded for large meshes.
+_BRUTE_BLOCK = 2**20
 
 def knn_query(data: np.ndarray, query: np.ndarray, batch: int | None = None,
               dtype: type = np.float64) -> np.ndarray:
@@ -32,7 +33,7 @@ def knn_query(data: np.ndarray, query: np.ndarray, batch: int | None = None,
     query : (M, d) float
         Query points.
     batch : int, optional
-        Queries per brute-force chunk; default keeps each (batch, N) block near 64 MiB.
+        Queries per brute-force chunk; default keeps each (batch, N) block near 2^20 entries.
     dtype : float64 (exact; the default, as pyFM) or float32 (twice as fast: the brute-force
         distances are then rounded to float32, so near-ties within ~1e-6 relative may resolve
         differently)
@@ -59,7 +60,8 @@ def knn_query(data: np.ndarray, query: np.ndarray, batch: int | None = None,
     out = np.empty(query.shape[0], dtype=np.int64)
     for s in range(0, query.shape[0], batch):
         d2 = torch.addmm(sq[None, :], query_t[s : s + batch], data_t.T, alpha=-2.0)  # (b, N) shifted squared distances
-        out[s : s + batch] = d2.argmin(dim=1).numpy()
+        # min(dim).indices: same first-minimum rule as argmin, and about 1.5x faster on CPU
+        out[s : s + batch] = d2.min(dim=1).indices.numpy()
     return out
 
 def _check_fmap(C_12: np.ndarray, evecs_1: np.ndarray, evecs_2: np.ndarray) -> tuple[int, int]:

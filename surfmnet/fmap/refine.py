@@ -21,6 +21,8 @@ def icp_refine(
     n_iters: int = 10,
     mass_2: np.ndarray | scipy.sparse.spmatrix | None = None,
     dtype: type = np.float64,
+    n_samples: int | None = None,
+    seed: int = 0,
 ) -> np.ndarray:
     """Spectral ICP (Ovsjanikov et al. 2012): alternate p2p and orthogonal Procrustes.
 
@@ -39,6 +41,12 @@ def icp_refine(
     mass_2 : (V2,) float or sparse, optional
         See :func:`fmap_from_p2p` (pyFM default: None, least squares).
     dtype : precision of the nearest-neighbour search (:func:`knn_query`)
+    n_samples : int, optional
+        Fit each iteration's map on this many vertices of shape 2 (a fixed random subset, by
+        least squares; ``mass_2`` is then not used) instead of all of them: a (K2, K1) map is
+        determined by far fewer points than a mesh has, and each iteration costs n_samples / V2
+        of the full one. Default: every vertex (pyFM's algorithm).
+    seed : seed of the subset
 
     Returns
     -------
@@ -49,6 +57,12 @@ def icp_refine(
     K2, K1 = _check_fmap(C, evecs_1, evecs_2)
     evecs_1 = np.asarray(evecs_1, dtype=np.float64)[:, :K1]
     evecs_2 = np.asarray(evecs_2, dtype=np.float64)[:, :K2]
+    if n_samples is not None:
+        if n_samples < K2:
+            raise ValueError(f"n_samples={n_samples} is below the map's K2={K2}: the fit would be underdetermined")
+        if n_samples < evecs_2.shape[0]:
+            rows = np.sort(np.random.default_rng(seed).choice(evecs_2.shape[0], size=n_samples, replace=False))
+            evecs_2, mass_2 = evecs_2[rows], None
     # Phi_2^+ once: each iteration's functional map is then one (K2, V2) @ (V2, K1) product
     # (the least-squares solve of fmap_from_p2p, factorised once instead of n_iters times)
     pinv_2 = None if mass_2 is not None else scipy.linalg.pinv(evecs_2)

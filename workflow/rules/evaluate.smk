@@ -24,6 +24,7 @@ rule evaluate:
         pairs=lambda w: dataset_of(w).match_pairs(),
         evaluated=lambda w: evaluated_shapes(dataset_of(w)),
         icp_iters=config["evaluate"]["icp_iters"],
+        icp_samples=config["evaluate"]["icp_samples"],
         nn_precision=config["evaluate"]["nn_precision"],
         zoomout=lambda w: dict(config["evaluate"]["zoomout"], k_final=k_sizes(w)["zoomout"]),
         fmap_basic_iters=config["evaluate"]["fmap_basic_iters"],

@@ -240,6 +240,13 @@ properties:
         $ref: "#/$defs/methods"
         default: [surfmnet_sub, surfmnet_sub_icp, surfmnet_all, surfmnet_all_icp]
       icp_iters: {type: integer, minimum: 0, default: 10, description: iterations of spectral ICP (`_icp`)}
+      icp_samples:
+        type: [integer, "null"]
+        minimum: 1
+        default: 1000
+        description: >-
+          vertices of the target each ICP iteration fits its map on (null - every vertex, pyFM's
+          algorithm); the final point map always covers every vertex
       nn_precision:
         enum: [float32, float64]
         default: float32

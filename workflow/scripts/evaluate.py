@@ -18,7 +18,8 @@ operators = list(snakemake.input.get("operators", None) or [])
 operators = dict(zip(p.test, operators)) if operators else None  # the diffusion backbone's
 method = p.get("method") or snakemake.wildcards.method  # study variants name theirs in params
 run_rule(snakemake, evaluate_method, method, model[0], caches, geodesics,
-         [tuple(pair) for pair in p.pairs], snakemake.output[0], icp_iters=p.icp_iters, device=p.device,
+         [tuple(pair) for pair in p.pairs], snakemake.output[0], icp_iters=p.icp_iters, icp_samples=p.icp_samples,
+         device=p.device,
          descriptor=p.descriptor, k_eig=p.k_eig, zoomout_k=p.zoomout.get("k_final"),
          zoomout_step=p.zoomout.get("step", 5), fmap_basic_iters=p.fmap_basic_iters, nn_precision=p.nn_precision,
          operator_paths=operators)
