@@ -35,7 +35,7 @@ presets:
   # terms, raw eigenvalues, E4 on V/n-rescaled operators, ELU, random initialisation)
   paper: {batch_size: 10, n_steps: 10000, lr: 1.0e-3, n_samples: 1500, checkpoint_every: 500}
   # cpu: the training study's best variant (balanced loss, identity start, ReLU + batch norm)
-  cpu:   {batch_size: 4, n_steps: 1300, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 100,
+  cpu: &cpu {batch_size: 4, n_steps: 1300, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 100,
           enabled: [true, true, true, false], e3_evals: normalised, weights: [1.0e+3, 1.0e+3, 1.0e+3, 1.0e+5],
           zero_init: true, activation: relu_bn}
   # cpu_paper: the cpu schedule with the paper's reading of the loss (the `model` section); the base of
@@ -44,6 +44,8 @@ presets:
   # diffusion_cpu: the DiffusionNet methods' schedule (whole shapes, one pair per step; README,
   # "DiffusionNet backbone")
   diffusion_cpu: {batch_size: 1, n_steps: 1800, lr: 1.0e-3, n_samples: 0, checkpoint_every: 100}
+  # study: the cpu preset's loss and network on a short schedule, for the ablation / K / correlation studies
+  study: {<<: *cpu, n_steps: 250, checkpoint_every: 50}
   quick: {batch_size: 4, n_steps: 250, lr: 1.0e-3, n_samples: 600, k_eig: 30, checkpoint_every: 50}
   smoke: {batch_size: 2, n_steps: 60, lr: 1.0e-3, n_samples: 500, checkpoint_every: 20}
 
@@ -80,10 +82,10 @@ evaluate:
 # Opt-in studies: snakemake --cores 2 results/studies/<dataset>/{ablation.md,k_sensitivity.png,correlation.png,texture}
 studies:
   n_pairs: 60               # test pairs each study variant is evaluated on (null: all)
-  # Schedule of every ablation / K / correlation run (null: the dataset's preset). `quick` keeps the
+  # Schedule of every ablation / K / correlation run (null: the dataset's preset). `study` keeps the
   # 16 runs of the ablation and K studies short on a CPU; the studies compare variants under one
   # short schedule, so their absolute errors are above the main table's (use `paper` on a GPU).
-  preset: quick
+  preset: study
   k_values: [20, 30, 50, 80, 100, 120, 150]
   correlation: {snapshot_every: 25}
   texture: {n_pairs: 3, methods: [surfmnet_sub, surfmnet_all, surfmnet_all_zo, fmap_basic]}

@@ -27,25 +27,43 @@ def _eval_dir(root, name, mean):
 PAPER = {"ablation": {name: 0.01 * (i + 1) for i, name in enumerate(ABLATION_VARIANTS)}, "note": "test"}
 
 
+def _curve(root, name, means_by_step):
+    """A curve.json of evaluate_snapshots: one row per snapshot, the final model last."""
+    path = root / f"{name}.json"
+    path.write_text(json.dumps([{"step": step, "seconds": 1.0, "mean": m, "p95": 2 * m, "max": 3 * m, "eval": ""}
+                                for step, m in means_by_step]))
+    return path
+
+
 @pytest.mark.parametrize("order, rho", [(1, 1.0), (-1, -1.0)])
 def test_ablation_ranks_follow_the_errors_and_compare_with_the_paper(tmp_path, order, rho):
     names = list(ABLATION_VARIANTS)
     means = [0.1 + order * 0.01 * i for i in range(len(names))]
-    dirs = {n: _eval_dir(tmp_path, f"v{i}", m) for i, (n, m) in enumerate(zip(names, means))}
+    # half-way, the ranking is the final one but for the first two variants, swapped
+    midway = [m + 0.1 for m in means]
+    midway[0], midway[1] = midway[1], midway[0]
+    curves = {n: _curve(tmp_path, f"v{i}", [(100, 0.5), (125, mid), (250, m)])
+              for i, (n, m, mid) in enumerate(zip(names, means, midway))}
     schedule = describe_schedule({"name": "quick", "n_steps": 250, "batch_size": 4, "n_samples": 600},
                                  k_eig=30, n_pairs=60)
-    rows = ablation_report(tmp_path / "a.md", tmp_path / "a.csv", dirs, PAPER, "toy", schedule=schedule,
+    rows = ablation_report(tmp_path / "a.md", tmp_path / "a.csv", curves, PAPER, "toy", schedule=schedule,
                            out_png=tmp_path / "a.png")
     expected_rank = list(range(1, 10)) if order == 1 else list(range(9, 0, -1))
     assert [r["rank"] for r in rows] == expected_rank
+    swapped = expected_rank.copy()
+    swapped[0], swapped[1] = swapped[1], swapped[0]
+    assert [r["midway_rank"] for r in rows] == swapped
     assert [r["paper_rank"] for r in rows] == list(range(1, 10))
     md = (tmp_path / "a.md").read_text()
     assert f"correlation of our ordering with the paper's: {rho:.2f}" in md
+    stability = 1 - 6 * 2 / (9 * (81 - 1))  # Spearman with one adjacent swap
+    assert f"ordering at step 125 with the final one: {stability:.2f}" in md
     assert "250 steps x 4 pairs x 600 vertices, K = 30, 60 test pairs" in md
     assert (tmp_path / "a.png").stat().st_size > 1000
     with open(tmp_path / "a.csv") as fh:
         table = list(csv.DictReader(fh))
     assert float(table[0]["mean"]) == pytest.approx(means[0])
+    assert float(table[0]["midway_mean"]) == pytest.approx(midway[0])
 
 
 def test_rank_agreement_ignores_variants_without_a_published_number():

@@ -251,6 +251,7 @@ def test_studies_run_on_synthetic_data(tmp_path):
     assert ablation.count("\n| E") == 9 and "| E1+E2+E3+E4 |" in ablation and "0.044" in ablation
     assert "Schedule: preset `smoke`: 15 steps x 2 pairs x 300 vertices, K = 30, 1 test pairs." in ablation
     assert "rank correlation of our ordering with the paper's" in ablation and (studies / "ablation.png").exists()
+    assert "| Mean at step 7 |" in ablation and "ordering at step 7 with the final one:" in ablation
     assert (studies / "k_sensitivity.csv").read_text().splitlines()[0] == "k,mean,p95,max"
     corr = json.loads((studies / "correlation.json").read_text())
     assert corr["steps"] == [5, 10, 15] and -1 <= corr["pearson_r"] <= 1

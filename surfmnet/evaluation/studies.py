@@ -79,24 +79,42 @@ def rank_agreement(ours: Sequence[float], paper: Sequence[float]) -> float | Non
     return float(spearmanr([o for o, _ in both], [p for _, p in both])[0])
 
 
-def ablation_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, eval_dirs: Mapping[str, str | os.PathLike],
+def _midway(curve: Sequence[Mapping[str, Any]]) -> Mapping[str, Any] | None:
+    """The snapshot of a curve nearest to half its final step (None without one)."""
+    final_step = curve[-1]["step"]
+    earlier = [r for r in curve[:-1] if r["step"] < final_step]
+    return min(earlier, key=lambda r: abs(r["step"] - final_step / 2)) if earlier else None
+
+
+def ablation_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, curves: Mapping[str, str | os.PathLike],
                     paper: Mapping[str, Any], dataset: str, schedule: str = "",
                     out_png: str | os.PathLike | None = None) -> list[dict[str, Any]]:
     """Table of mean/p95/max per penalty subset, beside the paper's mean error (FAUST).
 
-    Also ranks the variants, ours and the paper's, and gives the Spearman correlation of the
-    two rankings: the studies run a short schedule, so the ordering is what can be compared.
+    ``curves``: per variant, the ``curve.json`` of :func:`evaluate_snapshots` (the final model
+    last). Ranks the variants, ours and the paper's, and gives the Spearman correlation of the
+    two rankings (the studies run a short schedule, so the ordering is what can be compared),
+    and that of our ranking half-way through training with the final one: near 1, the
+    schedule is long enough for the ranking to have settled.
     """
     published = paper.get("ablation", {})
     rows = []
-    for name, folder in eval_dirs.items():
-        stats = eval_stats(folder, default=_NO_STATS)
-        rows.append({"variant": name, **stats, "paper_mean": published.get(name)})
+    for name, path in curves.items():
+        curve = json.loads(Path(path).read_text())
+        final, mid = curve[-1], _midway(curve)
+        rows.append({"variant": name, **{k: final[k] for k in ("mean", "p95", "max")}, "step": final["step"],
+                     "midway_step": None if mid is None else mid["step"],
+                     "midway_mean": float("nan") if mid is None else mid["mean"], "paper_mean": published.get(name)})
     _add_ranks(rows, "mean", "rank")
+    _add_ranks(rows, "midway_mean", "midway_rank")
     _add_ranks([r for r in rows if r["paper_mean"] is not None], "paper_mean", "paper_rank")
     rho = rank_agreement([r["mean"] for r in rows], [r["paper_mean"] for r in rows])
+    stability = rank_agreement([r["mean"] for r in rows], [r["midway_mean"] for r in rows])
+    midway_steps = sorted({r["midway_step"] for r in rows if r["midway_step"] is not None})
+    midway = "/".join(str(s) for s in midway_steps) or "–"
     with open(out_csv, "w", newline="") as fh:
-        fields = ["variant", "mean", "p95", "max", "rank", "paper_mean", "paper_rank"]
+        fields = ["variant", "mean", "p95", "max", "rank", "step", "midway_mean", "midway_rank", "midway_step",
+                  "paper_mean", "paper_rank"]
         writer = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(rows)
@@ -104,14 +122,19 @@ def ablation_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, eval_
     if schedule:
         lines += [f"Schedule: {schedule}.", ""]
     lines += [f"Paper: {published.get('note', '')}", "",
-              "| Penalties | Mean | 95th pct | Max | Rank | Paper mean (FAUST) | Paper rank |",
-              "|---|---:|---:|---:|---:|---:|---:|"]
+              f"| Penalties | Mean | 95th pct | Max | Rank | Mean at step {midway} | Rank there "
+              "| Paper mean (FAUST) | Paper rank |",
+              "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         pub = "–" if r["paper_mean"] is None else f"{r['paper_mean']:.3f}"
+        mid = "–" if not np.isfinite(r["midway_mean"]) else f"{r['midway_mean']:.3f}"
         lines.append(f"| {r['variant']} | {r['mean']:.3f} | {r['p95']:.3f} | {r['max']:.3f} | {r.get('rank', '–')} "
-                     f"| {pub} | {r.get('paper_rank', '–')} |")
+                     f"| {mid} | {r.get('midway_rank', '–')} | {pub} | {r.get('paper_rank', '–')} |")
     lines += ["", "Spearman rank correlation of our ordering with the paper's: "
-              + ("–" if rho is None else f"{rho:.2f}") + " (1: same order of the variants)."]
+              + ("–" if rho is None else f"{rho:.2f}") + " (1: same order of the variants).",
+              "", f"Spearman rank correlation of our ordering at step {midway} with the final one: "
+              + ("–" if stability is None else f"{stability:.2f}")
+              + " (near 1: the ranking has settled at this schedule; lower: a longer schedule may reorder it)."]
     Path(out_md).write_text("\n".join(lines) + "\n")
     if out_png is not None:
         _ablation_plot(out_png, rows, dataset, schedule, rho)
@@ -327,18 +350,20 @@ def evaluate_snapshots(out_json: str | os.PathLike, snapshot_dir: str | os.PathL
     from surfmnet.methods.training import load_checkpoint
 
     work_dir = Path(work_dir)
+    final_step = int(load_checkpoint(final_model)["step"])
     checkpoints = sorted(Path(snapshot_dir).glob("step_*.pt")) + [Path(final_model)]
     rows = []
     for ckpt in checkpoints:
         state = load_checkpoint(ckpt)
         step = int(state["step"])
+        if step == final_step and ckpt != Path(final_model):
+            continue  # the final model itself is evaluated last
         folder = work_dir / ("final" if ckpt == Path(final_model) else f"step_{step:06d}")
         evaluate_method("surfmnet_sub", ckpt, caches, geodesics, pairs, folder, descriptor=descriptor,
                         progress=False, device=device)
         stats = eval_stats(folder, default=_NO_STATS)
         rows.append({"step": step, "seconds": float((state.get("extra") or {}).get("seconds", float("nan"))),
                      **stats, "eval": str(folder)})
-    rows = [r for i, r in enumerate(rows) if i == len(rows) - 1 or r["step"] != rows[-1]["step"]]
     Path(out_json).write_text(json.dumps(rows, indent=2))
     return rows
 

@@ -259,8 +259,11 @@ def study_overrides(study, variant):
     raise ValueError(f"unknown study {study!r}")
 
 
-def study_snapshots(study, variant):
-    """Snapshots a study variant keeps: by steps (correlation) or by wall-clock time (training)."""
+def study_snapshots(study, n_steps):
+    """Snapshots a study variant of ``n_steps`` keeps: by steps (correlation; ablation: half-way, to
+    check that its ranking has settled) or by wall-clock time (training)."""
+    if study == "ablation":
+        return {"every": max(1, n_steps // 2)}
     if study == "correlation":
         return {"every": config["studies"]["correlation"]["snapshot_every"]}
     if study == "training":

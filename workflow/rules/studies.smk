@@ -28,7 +28,7 @@ use rule train as train_variant with:
         descriptor=config["train"]["descriptor"],
         device=config["train"]["device"],
         overrides=lambda w: study_overrides(w.study, w.variant),
-        snapshots=lambda w: study_snapshots(w.study, w.variant),
+        snapshots=lambda w: study_snapshots(w.study, study_preset(w)["n_steps"]),
         resume="results/studies/{dataset}/{study}/{variant}/resume.pt",
 
 
@@ -44,7 +44,7 @@ use rule evaluate as evaluate_variant with:
     benchmark:
         "results/benchmarks/{dataset}/studies/{study}/{variant}/evaluate.tsv"
     wildcard_constraints:
-        study="ablation|k_sensitivity",
+        study="k_sensitivity",
     params:
         code=code("evaluate"),
         method="surfmnet_sub",
@@ -76,7 +76,7 @@ rule evaluate_snapshots:
     benchmark:
         "results/benchmarks/{dataset}/studies/{study}/{variant}/evaluate_snapshots.tsv"
     wildcard_constraints:
-        study="training|correlation",
+        study="ablation|training|correlation",
     conda:
         "../envs/surfmnet.yaml"
     threads: 2
@@ -95,7 +95,7 @@ rule evaluate_snapshots:
 
 rule ablation_study:
     input:
-        lambda w: [f"results/studies/{w.dataset}/ablation/{v}/eval" for v in ABLATION_SLUGS.values()],
+        lambda w: [f"results/studies/{w.dataset}/ablation/{v}/curve.json" for v in ABLATION_SLUGS.values()],
     output:
         md="results/studies/{dataset}/ablation.md",
         csv="results/studies/{dataset}/ablation.csv",
