@@ -41,9 +41,10 @@ presets:
   # cpu_paper: the cpu schedule with the paper's reading of the loss (the `model` section); the base of
   # the training study's variants
   cpu_paper: {batch_size: 4, n_steps: 1000, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 100}
-  # diffusion_cpu: the DiffusionNet methods' schedule (whole shapes, one pair per step; README,
+  # diffusion_cpu: the DiffusionNet methods' schedule (whole shapes, one pair per step, n_steps or
+  # max_seconds of wall-clock, whichever comes first; README,
   # "DiffusionNet backbone")
-  diffusion_cpu: {batch_size: 1, n_steps: 1800, lr: 1.0e-3, n_samples: 0, checkpoint_every: 100}
+  diffusion_cpu: {batch_size: 1, n_steps: 1800, max_seconds: 1140, lr: 1.0e-3, n_samples: 0, checkpoint_every: 100}
   # study: the cpu preset's loss and network on a short schedule, for the ablation / K / correlation studies
   study: {<<: *cpu, n_steps: 250, checkpoint_every: 50}
   quick: {batch_size: 4, n_steps: 250, lr: 1.0e-3, n_samples: 600, k_eig: 30, checkpoint_every: 50}
@@ -62,7 +63,7 @@ model:
 diffusion:
   descriptor: wks           # wks | shot | hks | xyz (xyz: randomly rotated in training)
   preset: diffusion_cpu
-  model: {backbone: diffusion, n_blocks: 4, width: 128, out_dim: 128, diffusion_k: 128, k_eig: 30,
+  model: {backbone: diffusion, n_blocks: 4, width: 128, out_dim: 128, diffusion_k: 128, k_eig: 80,
           enabled: [true, true, true, false], e3_evals: normalised, weights: [1.0e+3, 1.0e+3, 1.0e+3, 1.0e+5],
           fmap_lambda: 0.01, coupling_weight: 1000.0, coupling_samples: 2500}
 
@@ -86,7 +87,7 @@ studies:
   # 16 runs of the ablation and K studies short on a CPU; the studies compare variants under one
   # short schedule, so their absolute errors are above the main table's (use `paper` on a GPU).
   preset: study
-  k_values: [20, 30, 50, 80, 100, 120, 150]
+  k_values: [20, 30, 50, 80, 120]
   correlation: {snapshot_every: 25}
   texture: {n_pairs: 3, methods: [surfmnet_sub, surfmnet_all, surfmnet_all_zo, fmap_basic]}
   # results/studies/<d>/protocols.md: this project's protocol and the ULRSSM family's
