@@ -43,12 +43,16 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    s1, _ = read_cache(args.source, names=["mass", "evals", "evecs", "shot"], k=args.k)
-    s2, _ = read_cache(args.target, names=["mass", "evals", "evecs", "shot"], k=args.k)
+    # every stored eigenfunction, as the evaluation keeps them (ZoomOut needs them): the maps use the first K
+    s1, _ = read_cache(args.source, names=["mass", "evals", "evecs", "shot"])
+    s2, _ = read_cache(args.target, names=["mass", "evals", "evecs", "shot"])
+    for s in (s1, s2):
+        s["evecs"] = s["evecs"].astype(np.float64)
     t = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float64))[None]  # noqa: E731
-    C_21 = solve_fmap(project(t(s2["evecs"]), t(s2["mass"]), t(s2["shot"])),
-                      project(t(s1["evecs"]), t(s1["mass"]), t(s1["shot"])))[0].numpy()
-    print(f"threads {torch.get_num_threads()}, V = {len(s1['mass'])} / {len(s2['mass'])}, K = {args.k}")
+    C_21 = solve_fmap(project(t(s2["evecs"][:, :args.k]), t(s2["mass"]), t(s2["shot"])),
+                      project(t(s1["evecs"][:, :args.k]), t(s1["mass"]), t(s1["shot"])))[0].numpy()
+    print(f"threads {torch.get_num_threads()}, V = {len(s1['mass'])} / {len(s2['mass'])}, K = {args.k} "
+          f"(of {s1['evecs'].shape[1]} stored)")
     for dtype in (np.float64, np.float32):
         extract = best_time(lambda: p2p_from_fmap(C_21, s2["evecs"], s1["evecs"], dtype=dtype), args.repeats)
         for samples in (None, args.icp_samples):

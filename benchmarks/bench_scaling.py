@@ -7,10 +7,10 @@ Each size is a FAUST mesh remeshed (pymeshlab) to that many vertices; each measu
 runs in a fresh subprocess so its peak RSS (ru_maxrss) is its own. Steps: mesh preparation,
 eigenbasis (K=128), SHOT, all-pairs geodesics (written to HDF5 as the workflow does),
 the evaluation of one pair (fmap, p2p, geodesic error from the stored matrix), DiffusionNet's
-operators, and one DiffusionNet training step (the `diffusion` preset's network on WKS, a pair of
-two copies of the shape: median seconds of 5 steps after 2 warm-up steps), without the coupling term
-(`diffusion_step`), with it on every vertex (`coupled_step`) and on 2500 sampled vertices (`sampled_step`,
-the default).
+operators, and one DiffusionNet training step (the `diffusion` section of config/config.yaml on WKS, a
+pair of two copies of the shape: median seconds of 5 steps after 2 warm-up steps): as configured
+(`sampled_step`: the coupling term on `coupling_samples` vertices), with the coupling term on every vertex
+(`coupled_step`), and without it or the regularised solve (`diffusion_step`).
 """
 
 from __future__ import annotations
@@ -22,6 +22,8 @@ import sys
 import tempfile
 import textwrap
 from pathlib import Path
+
+import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -86,14 +88,15 @@ STEP = textwrap.dedent("""
         t_ = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32))
         ops = ShapeOperators(t_(s["mass"]), t_(s["evals"]), t_(s["evecs"]), sparse_tensor(gx), sparse_tensor(gy))
         feats = t_(wks(s["evals"], s["evecs"], n_energies=100))
-        # diffusion_step: the network and E1..E3; coupled_step: + the regularised solve and the coupling
-        # term on every vertex (a V x V soft map); sampled_step: the `diffusion` default, the coupling
-        # term on 2500 sampled vertices per shape
-        coupled = step != "diffusion_step"
-        cfg = SurfmnetConfig(backbone="diffusion", n_blocks=4, in_dim=100, k_eig=30, diffusion_k=128, n_samples=0,
-                             enabled=(True, True, True, False), e3_evals="normalised",
-                             fmap_lambda=0.01 if coupled else 0.0, coupling_weight=1e3 if coupled else 0.0,
-                             coupling_samples=2500 if step == "sampled_step" else 0)
+        # the `diffusion` section of config/config.yaml (argv[6]); diffusion_step: the network and E1..E3 only;
+        # coupled_step: + the coupling term on every vertex (a V x V soft map); sampled_step: the default
+        from surfmnet.methods.training import configs_from_workflow
+        section = json.loads(sys.argv[6])
+        variant = {"diffusion_step": {"fmap_lambda": 0.0, "coupling_weight": 0.0, "coupling_samples": 0},
+                   "coupled_step": {"coupling_samples": 0}, "sampled_step": {}}[step]
+        import dataclasses
+        cfg, _ = configs_from_workflow(section["model"], section["preset"], 0, "wks", "cpu", overrides=variant)
+        cfg = dataclasses.replace(cfg, in_dim=feats.shape[1])
         model = SURFMNet(cfg)
         opt = torch.optim.Adam(model.parameters(), 1e-3)
         batch = {f"{k}_{i}": v for i in "12" for k, v in (("feats", feats[None]), ("evecs", ops.evecs[None]),
@@ -124,12 +127,16 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2, help="torch threads of the training step")
     args = parser.parse_args()
     steps = args.steps
+    config = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+    diffusion = json.dumps({"model": config["diffusion"]["model"],
+                            "preset": config["presets"][config["diffusion"]["preset"]]})
     print(f"{'vertices':>9} " + " ".join(f"{s + ' s':>12}{'MB':>7}" for s in steps))
     for n in args.sizes:
         with tempfile.TemporaryDirectory() as work:
             cells = []
             for step in steps:
-                proc = subprocess.run([sys.executable, "-c", STEP, step, work, str(n), args.mesh, str(args.threads)],
+                proc = subprocess.run([sys.executable, "-c", STEP, step, work, str(n), args.mesh, str(args.threads),
+                                       diffusion],
                                       capture_output=True, text=True)
                 if proc.returncode:
                     raise SystemExit(f"{step} at {n} vertices failed:\n{proc.stderr[-2000:]}")

@@ -73,6 +73,7 @@ evaluate:
   methods: [surfmnet_sub, surfmnet_sub_icp, surfmnet_all, surfmnet_all_icp]
   icp_iters: 10
   icp_samples: 1000        # target vertices each ICP iteration fits on (null: all, as pyFM)
+  precision: bf16          # the feature network at test time: float32 | bf16 (autocast)
   zoomout: {k_final: 120, step: 5}   # ZoomOut (`<method>_zo`) from the model's K up to k_final
   fmap_basic_iters: 50               # L-BFGS iterations of Fmap Basic / Fmap Ours Opt
   # basis size of Fmap Basic / Fmap Ours Opt (null: the training preset's K). They train nothing, so

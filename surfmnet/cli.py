@@ -22,7 +22,13 @@ def _match(args: argparse.Namespace) -> int:
     import torch
 
     from surfmnet.cache import centred_xyz
-    from surfmnet.evaluation.evaluate import EvalShape, fmap_21_from_descriptors, learned_descriptors, write_map
+    from surfmnet.evaluation.evaluate import (
+        EvalShape,
+        fmap_21_from_descriptors,
+        learned_descriptors,
+        set_inference_precision,
+        write_map,
+    )
     from surfmnet.fmap.convert import p2p_from_fmap
     from surfmnet.fmap.refine import icp_refine
     from surfmnet.geometry.operators import gradient_operators
@@ -31,6 +37,7 @@ def _match(args: argparse.Namespace) -> int:
 
     device = pick_device(args.device)
     model, state = load_model(args.model, device=device)
+    set_inference_precision(model, args.precision)
     extra = state.get("extra", {})
     pre = extra.get("preprocess", {})
     descriptor = extra.get("descriptor", "shot")
@@ -83,6 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--icp", type=int, default=0, metavar="N", help="refine with N iterations of spectral ICP")
     m.add_argument("--icp-samples", type=int, default=1000, metavar="N",
                    help="vertices each ICP iteration fits its map on (0: all; the workflow's default is 1000)")
+    m.add_argument("--precision", default="bf16", choices=["float32", "bf16"],
+                   help="the feature network's precision (bf16: autocast, as the workflow's default)")
     m.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     m.set_defaults(func=_match)
     return parser

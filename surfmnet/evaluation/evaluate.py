@@ -27,7 +27,7 @@ from surfmnet.fmap.layer import project, solve_fmap
 from surfmnet.fmap.refine import icp_refine, zoomout
 from surfmnet.methods.fmap_basic import fmap_basic
 from surfmnet.methods.names import parse_method
-from surfmnet.methods.training import describe_device, load_model, pick_device, shape_operators
+from surfmnet.methods.training import PRECISIONS, describe_device, load_model, pick_device, shape_operators
 from surfmnet.networks.diffusionnet import ShapeOperators
 
 logger = logging.getLogger(__name__)
@@ -92,6 +92,15 @@ def learned_descriptors(model: torch.nn.Module, feats: np.ndarray, device: torch
     return out[0].double().cpu().numpy()
 
 
+def set_inference_precision(model: torch.nn.Module, precision: str) -> None:
+    """Run a model's ResMLP feature network under ``precision`` (``float32`` or ``bf16`` autocast)
+    at test time. The diffusion backbone stays float32: its spectral and sparse gradient products
+    are not GEMM-bound, and bf16 would round the eigenbasis projections."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {sorted(PRECISIONS)}, got {precision!r}")
+    model.autocast_dtype = PRECISIONS[precision] if model.config.backbone == "resmlp" else None
+
+
 @torch.no_grad()
 def fmap_21_from_descriptors(s1: EvalShape, s2: EvalShape, eps: float, k: int | None = None,
                              model: torch.nn.Module | None = None) -> np.ndarray:
@@ -125,7 +134,7 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
                     device: str = "auto",
                     descriptor: str = "shot", progress: bool = True, k_eig: int = 120,
                     zoomout_k: int | None = None, zoomout_step: int = 5, fmap_basic_iters: int = 50,
-                    seed: int = 0, nn_precision: str = "float64",
+                    seed: int = 0, nn_precision: str = "float64", precision: str = "float32",
                     operator_paths: dict[str, str | os.PathLike] | None = None) -> dict[str, Any]:
     """Maps (and errors where ground truth exists) of one method on the test pairs.
 
@@ -141,6 +150,8 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
     fmap_basic_iters : L-BFGS iterations of the Fmap Basic optimisation (``fmap_*``)
     nn_precision : ``float64`` (exact nearest neighbours) or ``float32`` (about twice as fast; see
         :func:`surfmnet.fmap.convert.knn_query`) for the point maps and ICP
+    precision : ``float32``, or ``bf16``: the ResMLP feature network under bfloat16 autocast
+        (:func:`set_inference_precision`; the maps are solved in float64 either way)
     descriptor : input descriptor of ``fmap_basic``; a trained model uses its checkpoint's
     operator_paths : per test shape, its operators file (models with the diffusion backbone)
 
@@ -161,6 +172,7 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
         if model_path is None:
             raise ValueError(f"method {method!r} needs a trained model")
         model, state = load_model(model_path, device=dev)
+        set_inference_precision(model, precision)
         k, eps, in_dim = model.config.k_eig, model.config.fmap_eps, model.config.in_dim
         descriptor = state["train_config"].get("descriptor", descriptor)  # what the network was trained on
     else:
@@ -248,7 +260,7 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
     timing = {
         "method": method, "device": str(dev), "device_name": describe_device(dev), "n_pairs": len(rows),
         "n_evaluated": len(evaluated_pairs),
-        "k_eig": int(k), "nn_precision": nn_precision, "icp_samples": icp_samples,
+        "k_eig": int(k), "nn_precision": nn_precision, "precision": precision, "icp_samples": icp_samples,
         "descriptor_seconds_per_shape": descriptor_seconds,
         "test_seconds_per_pair": float(np.mean([r["seconds_test"] for r in rows])) if rows else 0.0,
         "post_seconds_per_pair": float(np.mean([r["seconds_post"] for r in rows])) if rows else 0.0,

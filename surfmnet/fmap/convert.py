@@ -92,8 +92,9 @@ def p2p_from_fmap(C_12: np.ndarray, evecs_1: np.ndarray, evecs_2: np.ndarray, dt
     """
     C_12 = np.asarray(C_12, dtype=np.float64)
     K2, K1 = _check_fmap(C_12, evecs_1, evecs_2)
-    emb_1 = np.asarray(evecs_1, dtype=np.float64)[:, :K1] @ C_12.T  # (V1, K2): deltas of shape 1 pushed to 2
-    emb_2 = np.asarray(evecs_2, dtype=np.float64)[:, :K2]  # (V2, K2)
+    # contiguous copies first: a column slice of a wider basis makes the products several times slower
+    emb_1 = np.ascontiguousarray(np.asarray(evecs_1, dtype=np.float64)[:, :K1]) @ C_12.T  # (V1, K2): deltas of 1 pushed to 2
+    emb_2 = np.ascontiguousarray(np.asarray(evecs_2, dtype=np.float64)[:, :K2])  # (V2, K2)
     return knn_query(emb_1, emb_2, dtype=dtype)
 
 def _apply_mass(mass: np.ndarray | scipy.sparse.spmatrix, X: np.ndarray) -> np.ndarray:

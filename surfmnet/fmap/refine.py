@@ -55,8 +55,9 @@ def icp_refine(
     """
     C = np.asarray(C_12, dtype=np.float64).copy()
     K2, K1 = _check_fmap(C, evecs_1, evecs_2)
-    evecs_1 = np.asarray(evecs_1, dtype=np.float64)[:, :K1]
-    evecs_2 = np.asarray(evecs_2, dtype=np.float64)[:, :K2]
+    # contiguous copies of the K columns: the caches hold more, and every iteration reads these
+    evecs_1 = np.ascontiguousarray(np.asarray(evecs_1, dtype=np.float64)[:, :K1])
+    evecs_2 = np.ascontiguousarray(np.asarray(evecs_2, dtype=np.float64)[:, :K2])
     if n_samples is not None:
         if n_samples < K2:
             raise ValueError(f"n_samples={n_samples} is below the map's K2={K2}: the fit would be underdetermined")

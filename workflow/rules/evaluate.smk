@@ -26,6 +26,7 @@ rule evaluate:
         icp_iters=config["evaluate"]["icp_iters"],
         icp_samples=config["evaluate"]["icp_samples"],
         nn_precision=config["evaluate"]["nn_precision"],
+        precision=config["evaluate"]["precision"],
         zoomout=lambda w: dict(config["evaluate"]["zoomout"], k_final=k_sizes(w)["zoomout"]),
         fmap_basic_iters=config["evaluate"]["fmap_basic_iters"],
         k_eig=lambda w: optimisation_k(w),

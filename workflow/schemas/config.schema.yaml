@@ -247,6 +247,12 @@ properties:
         description: >-
           vertices of the target each ICP iteration fits its map on (null - every vertex, pyFM's
           algorithm); the final point map always covers every vertex
+      precision:
+        enum: [float32, bf16]
+        default: bf16
+        description: >-
+          the ResMLP feature network at test time - float32, or bf16 autocast (CPUs with BF16 and
+          GPUs; the maps are solved in float64 either way; the diffusion backbone stays float32)
       nn_precision:
         enum: [float32, float64]
         default: float32
