@@ -18,6 +18,7 @@ dependencies:
   - matplotlib-base>=3.7,<4
   - tqdm>=4.60,<5
   - pyyaml>=6.0,<7
+  - threadpoolctl>=3.1,<4
   - jsonschema>=4.0,<5
   - snakemake>=8.0,<10
   - snakemake-executor-plugin-slurm>=0.10,<3

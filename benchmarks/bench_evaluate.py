@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 import torch
+from threadpoolctl import threadpool_limits
 
 from surfmnet.cache import read_cache
 from surfmnet.fmap.convert import p2p_from_fmap
@@ -53,16 +54,19 @@ def main() -> None:
                       project(t(s1["evecs"][:, :args.k]), t(s1["mass"]), t(s1["shot"])))[0].numpy()
     print(f"threads {torch.get_num_threads()}, V = {len(s1['mass'])} / {len(s2['mass'])}, K = {args.k} "
           f"(of {s1['evecs'].shape[1]} stored)")
-    for dtype in (np.float64, np.float32):
-        extract = best_time(lambda: p2p_from_fmap(C_21, s2["evecs"], s1["evecs"], dtype=dtype), args.repeats)
-        for samples in (None, args.icp_samples):
-            icp = best_time(lambda: icp_refine(C_21, s2["evecs"], s1["evecs"], n_iters=args.iters, dtype=dtype,
-                                               n_samples=samples), args.repeats)
-            fitted = "every vertex" if samples is None else f"{samples} vertices"
-            print(f"nearest neighbours in {np.dtype(dtype).name}: map extraction {extract:.3f} s, "
-                  f"ICP ({args.iters} iterations at most, fitted on {fitted}) {icp:.3f} s, "
-                  f"extraction + ICP + final extraction {2 * extract + icp:.3f} s per pair")
-
+    for blas_threads in (None, 1):
+        # None: numpy's BLAS at its default threads; 1: what the evaluation runs with (evaluate_method)
+        with threadpool_limits(blas_threads, user_api="blas"):
+            label = "numpy BLAS threads: " + ("default" if blas_threads is None else str(blas_threads))
+            for dtype in (np.float64, np.float32):
+                extract = best_time(lambda: p2p_from_fmap(C_21, s2["evecs"], s1["evecs"], dtype=dtype), args.repeats)
+                for samples in (None, args.icp_samples):
+                    icp = best_time(lambda: icp_refine(C_21, s2["evecs"], s1["evecs"], n_iters=args.iters,
+                                                       dtype=dtype, n_samples=samples), args.repeats)
+                    fitted = "every vertex" if samples is None else f"{samples} vertices"
+                    print(f"{label}; nearest neighbours in {np.dtype(dtype).name}: map extraction {extract:.3f} s, "
+                          f"ICP ({args.iters} iterations at most, fitted on {fitted}) {icp:.3f} s, "
+                          f"extraction + ICP + final extraction {2 * extract + icp:.3f} s per pair")
 
 if __name__ == "__main__":
     main()

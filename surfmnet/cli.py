@@ -19,6 +19,12 @@ logger = logging.getLogger(__name__)
 
 
 def _match(args: argparse.Namespace) -> int:
+    from surfmnet.evaluation.evaluate import single_threaded_blas
+
+    return single_threaded_blas(_match_pair)(args)
+
+
+def _match_pair(args: argparse.Namespace) -> int:
     import torch
 
     from surfmnet.cache import centred_xyz

@@ -6,6 +6,7 @@ Details: ``docs/design/evaluation_evaluate.md``.
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import logging
 import os
@@ -17,6 +18,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from threadpoolctl import threadpool_limits
 
 from surfmnet.atomic import atomic_path
 from surfmnet.cache import read_cache, read_h5
@@ -128,6 +130,21 @@ def _pairs_by_target(pairs: Iterable[tuple[str, str]]) -> list[tuple[str, str]]:
     return sorted(pairs, key=lambda p: (p[1], p[0]))
 
 
+def single_threaded_blas(fn):
+    """Run ``fn`` with numpy's BLAS on one thread. The evaluation's heavy products run in torch;
+    numpy's BLAS threads busy-wait after each of its small calls and take the cores from torch's:
+    on 2 cores, ICP ran 4x and map extraction 2x slower with both at 2 threads
+    (``docs/design/evaluation_evaluate.md``)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with threadpool_limits(1, user_api="blas"):
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
+@single_threaded_blas
 def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_paths: dict[str, str | os.PathLike],
                     geodesic_paths: dict[str, str | os.PathLike], pairs: Sequence[tuple[str, str]],
                     out_dir: str | os.PathLike, icp_iters: int = 10, icp_samples: int | None = None,

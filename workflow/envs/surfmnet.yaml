@@ -13,6 +13,7 @@ dependencies:
   - matplotlib-base>=3.7,<4
   - tqdm>=4.60,<5
   - pyyaml>=6.0,<7
+  - threadpoolctl>=3.1,<4
   - pip
   - pip:
       - pymeshlab>=2023.12
