@@ -88,7 +88,7 @@ studies:
   # 16 runs of the ablation and K studies short on a CPU; the studies compare variants under one
   # short schedule, so their absolute errors are above the main table's (use `paper` on a GPU).
   preset: study
-  k_values: [20, 30, 50, 80, 120]
+  k_values: [20, 30, 50, 80, 100, 120, 150]
   correlation: {snapshot_every: 25}
   texture: {n_pairs: 3, methods: [surfmnet_sub, surfmnet_all, surfmnet_all_zo, fmap_basic]}
   # results/studies/<d>/protocols.md: this project's protocol and the ULRSSM family's
