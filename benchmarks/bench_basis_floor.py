@@ -41,9 +41,8 @@ def main() -> None:
     k_max = max(args.k)
     shapes = {}
     for n in names:
-        data, _ = read_cache(Path(args.caches) / f"{n}.h5", names=["mass", "evals", "evecs"], k=k_max)
-        corres = read_h5(Path(args.caches) / f"{n}.h5", ["corres"])[0]["corres"].astype(np.int64)
-        shapes[n] = (data["evecs"].astype(np.float64), float(data["mass"].sum()), corres)
+        data, _ = read_cache(Path(args.caches) / f"{n}.h5", names=["mass", "evals", "evecs", "corres"], k=k_max)
+        shapes[n] = (data["evecs"].astype(np.float64), float(data["mass"].sum()), data["corres"].astype(np.int64))
     pairs = list(itertools.combinations(names, 2))[:: args.every]
     errors: dict[int, list[float]] = {k: [] for k in args.k}
     for a, b in pairs:

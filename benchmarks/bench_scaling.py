@@ -77,6 +77,7 @@ STEP = textwrap.dedent("""
         gx, gy = gradient_operators(d["verts"], d["faces"], frames)
         write_operators(f"{work}/ops.h5", gx, gy, frames, {})
     elif step in ("diffusion_step", "coupled_step", "sampled_step"):
+        import dataclasses
         import torch
         from surfmnet.cache import read_operators
         from surfmnet.geometry.descriptors import wks
@@ -94,7 +95,6 @@ STEP = textwrap.dedent("""
         section = json.loads(sys.argv[6])
         variant = {"diffusion_step": {"fmap_lambda": 0.0, "coupling_weight": 0.0, "coupling_samples": 0},
                    "coupled_step": {"coupling_samples": 0}, "sampled_step": {}}[step]
-        import dataclasses
         cfg, _ = configs_from_workflow(section["model"], section["preset"], 0, "wks", "cpu", overrides=variant)
         cfg = dataclasses.replace(cfg, in_dim=feats.shape[1])
         model = SURFMNet(cfg)

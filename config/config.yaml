@@ -34,10 +34,11 @@ presets:
   # paper: the published schedule and the paper's reading of the loss (the `model` section: all four
   # terms, raw eigenvalues, E4 on V/n-rescaled operators, ELU, random initialisation)
   paper: {batch_size: 10, n_steps: 10000, lr: 1.0e-3, n_samples: 1500, checkpoint_every: 500}
-  # cpu: the training study's best variant (balanced loss, identity start, ReLU + batch norm)
-  cpu: &cpu {batch_size: 4, n_steps: 1300, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 100,
+  # cpu: the training study's best variant (balanced loss, identity start, 3 ReLU + batch-norm blocks,
+  # the network under bf16 autocast)
+  cpu: &cpu {batch_size: 4, n_steps: 8000, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 500,
           enabled: [true, true, true, false], e3_evals: normalised, weights: [1.0e+3, 1.0e+3, 1.0e+3, 1.0e+5],
-          zero_init: true, activation: relu_bn}
+          zero_init: true, activation: relu_bn, n_blocks: 3, precision: bf16}
   # cpu_paper: the cpu schedule with the paper's reading of the loss (the `model` section); the base of
   # the training study's variants
   cpu_paper: {batch_size: 4, n_steps: 1000, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 100}
@@ -46,7 +47,7 @@ presets:
   # "DiffusionNet backbone")
   diffusion_cpu: {batch_size: 1, n_steps: 1800, max_seconds: 1140, lr: 1.0e-3, n_samples: 0, checkpoint_every: 100}
   # study: the cpu preset's loss and network on a short schedule, for the ablation / K / correlation studies
-  study: {<<: *cpu, n_steps: 250, checkpoint_every: 50}
+  study: {<<: *cpu, n_steps: 1500, checkpoint_every: 250}
   quick: {batch_size: 4, n_steps: 250, lr: 1.0e-3, n_samples: 600, k_eig: 30, checkpoint_every: 50}
   smoke: {batch_size: 2, n_steps: 60, lr: 1.0e-3, n_samples: 500, checkpoint_every: 20}
 
@@ -115,6 +116,13 @@ studies:
       balanced_relu_bn: {<<: *balanced, activation: relu_bn}
       balanced_all_vertices: {<<: *balanced, n_samples: 0, batch_size: 1}
       balanced_bf16: {<<: *balanced, precision: bf16}
+      relu_bn_lr3x: {<<: *balanced, activation: relu_bn, lr: 3.0e-3}        # the cpu preset at 3x the learning rate
+      relu_bn_3_blocks: {<<: *balanced, activation: relu_bn, n_blocks: 3}   # 3 residual blocks, not 7
+      relu_bn_1_block: {<<: *balanced, activation: relu_bn, n_blocks: 1}
+      relu_bn_500_samples: {<<: *balanced, activation: relu_bn, n_samples: 500}
+      relu_bn_bf16: {<<: *balanced, activation: relu_bn, precision: bf16}
+      relu_bn_3_blocks_bf16: {<<: *balanced, activation: relu_bn, n_blocks: 3, precision: bf16}
+      relu_bn_1_block_bf16: {<<: *balanced, activation: relu_bn, n_blocks: 1, precision: bf16}
 
 datasets:
   synthetic:

@@ -350,15 +350,16 @@ def evaluate_snapshots(out_json: str | os.PathLike, snapshot_dir: str | os.PathL
     from surfmnet.methods.training import load_checkpoint
 
     work_dir = Path(work_dir)
-    final_step = int(load_checkpoint(final_model)["step"])
-    checkpoints = sorted(Path(snapshot_dir).glob("step_*.pt")) + [Path(final_model)]
+    final = Path(final_model)
+    final_state = load_checkpoint(final)
+    snapshots = [(p, load_checkpoint(p)) for p in sorted(Path(snapshot_dir).glob("step_*.pt"))]
+    # a snapshot at the final step is the final model itself, evaluated last
+    checkpoints = [(p, s) for p, s in snapshots if int(s["step"]) != int(final_state["step"])]
+    checkpoints.append((final, final_state))
     rows = []
-    for ckpt in checkpoints:
-        state = load_checkpoint(ckpt)
+    for ckpt, state in checkpoints:
         step = int(state["step"])
-        if step == final_step and ckpt != Path(final_model):
-            continue  # the final model itself is evaluated last
-        folder = work_dir / ("final" if ckpt == Path(final_model) else f"step_{step:06d}")
+        folder = work_dir / ("final" if ckpt == final else f"step_{step:06d}")
         evaluate_method("surfmnet_sub", ckpt, caches, geodesics, pairs, folder, descriptor=descriptor,
                         progress=False, device=device)
         stats = eval_stats(folder, default=_NO_STATS)
