@@ -13,6 +13,8 @@ rule evaluate:
         "logs/{dataset}/evaluate/{method}.log",
     benchmark:
         "results/benchmarks/{dataset}/evaluate/{method}.tsv"
+    # a model's evaluations before the next training (see geodesics)
+    priority: 1
     conda:
         "../envs/surfmnet.yaml"
     threads: 2

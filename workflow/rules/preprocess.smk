@@ -111,6 +111,8 @@ rule geodesics:
         "logs/{dataset}/geodesics/{shape}.log",
     benchmark:
         "results/benchmarks/{dataset}/geodesics/{shape}.tsv"
+    # before any training: a job left waiting beside a running one makes the scheduler re-run every cycle
+    priority: 2
     conda:
         "../envs/surfmnet.yaml"
     resources:
