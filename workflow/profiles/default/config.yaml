@@ -5,6 +5,6 @@ keep-going: false
 rerun-incomplete: true
 rerun-triggers: [mtime, params, input, software-env, code]
 # The ILP scheduler, re-run every second while a job waits for cores (the default 100/1s rate limit),
-# took a third of a core beside a 2-thread training and doubled its step time; greedy and a 10 s cycle do not.
+# took a third of a core beside a 2-thread training (0.18 s per step instead of 0.12); greedy on a 10 s cycle idles.
 scheduler: greedy
 max-jobs-per-timespan: 100/10s
