@@ -113,16 +113,16 @@ studies:
         {enabled: [true, true, true, false], e3_evals: normalised, weights: [1.0e+3, 1.0e+3, 1.0e+3, 1.0e+5],
          zero_init: true}
       balanced_e4_authors: {<<: *balanced, enabled: [true, true, true, true], e4_scale: authors}
-      balanced_relu_bn: {<<: *balanced, activation: relu_bn}
+      balanced_relu_bn: &relu_bn {<<: *balanced, activation: relu_bn}
       balanced_all_vertices: {<<: *balanced, n_samples: 0, batch_size: 1}
       balanced_bf16: {<<: *balanced, precision: bf16}
-      relu_bn_lr3x: {<<: *balanced, activation: relu_bn, lr: 3.0e-3}        # the cpu preset at 3x the learning rate
-      relu_bn_3_blocks: {<<: *balanced, activation: relu_bn, n_blocks: 3}   # 3 residual blocks, not 7
-      relu_bn_1_block: {<<: *balanced, activation: relu_bn, n_blocks: 1}
-      relu_bn_500_samples: {<<: *balanced, activation: relu_bn, n_samples: 500}
-      relu_bn_bf16: {<<: *balanced, activation: relu_bn, precision: bf16}
-      relu_bn_3_blocks_bf16: {<<: *balanced, activation: relu_bn, n_blocks: 3, precision: bf16}
-      relu_bn_1_block_bf16: {<<: *balanced, activation: relu_bn, n_blocks: 1, precision: bf16}
+      relu_bn_lr3x: {<<: *relu_bn, lr: 3.0e-3}        # balanced_relu_bn (the former cpu preset) at 3x the learning rate
+      relu_bn_3_blocks: {<<: *relu_bn, n_blocks: 3}   # 3 residual blocks, not 7
+      relu_bn_1_block: {<<: *relu_bn, n_blocks: 1}
+      relu_bn_500_samples: {<<: *relu_bn, n_samples: 500}
+      relu_bn_bf16: {<<: *relu_bn, precision: bf16}
+      relu_bn_3_blocks_bf16: {<<: *relu_bn, n_blocks: 3, precision: bf16}
+      relu_bn_1_block_bf16: {<<: *relu_bn, n_blocks: 1, precision: bf16}
 
 datasets:
   synthetic:
