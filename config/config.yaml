@@ -26,6 +26,9 @@ train:
   preset: cpu               # a key of `presets` below
   seed: 0
   descriptor: shot          # shot | wks | hks: input descriptors of the network
+  # the supervised FMNet baseline trains with the dataset's preset, capped at this many seconds
+  # (a SURFMNet training's budget: its steps cost more, see the README's baselines)
+  fmnet_max_seconds: 900
 
 # Training schedules (any `model` field may be overridden per preset). `paper` is the published
 # one (meant for a GPU); `cpu` is chosen by the training study (README, "Choosing the CPU preset");

@@ -14,7 +14,13 @@ sys.path.insert(0, str(Path(workflow.basedir).parent))
 from surfmnet.workflow.codeversion import code_version  # noqa: E402
 from surfmnet.workflow.datasets import NAME_PATTERN, resolve_datasets  # noqa: E402
 from surfmnet.methods.names import METHOD_PATTERN, parse_method  # noqa: E402
-from surfmnet.workflow.settings import basis_sizes, check_config, diffusion_fields, named_preset  # noqa: E402
+from surfmnet.workflow.settings import (  # noqa: E402
+    basis_sizes,
+    capped_schedule,
+    check_config,
+    diffusion_fields,
+    named_preset,
+)
 from surfmnet.evaluation.studies import ABLATION_VARIANTS, describe_schedule, variant_slug  # noqa: E402
 
 check_config(config)
@@ -167,6 +173,11 @@ def preset(wildcards):
     if ds.preset:
         return named_preset(config, ds.preset, f"datasets.{ds.name}.preset")
     return named_preset(config, config["train"]["preset"], "train.preset")
+
+
+def fmnet_preset(wildcards):
+    """The FMNet baseline's schedule: the dataset's preset, capped at `train.fmnet_max_seconds`."""
+    return capped_schedule(preset(wildcards), config["train"]["fmnet_max_seconds"])
 
 
 def k_sizes(wildcards, chosen=None, studies=False, diffusion=False):

@@ -72,7 +72,7 @@ rule train_fmnet:
     params:
         code=code("train_fmnet"),
         model=config["model"],
-        preset=lambda w: preset(w),
+        preset=lambda w: fmnet_preset(w),
         seed=config["train"]["seed"],
         descriptor=config["train"]["descriptor"],
         device=config["train"]["device"],

@@ -128,6 +128,13 @@ properties:
         default: shot
         description: "input descriptors of the network (xyz: centred coordinates, randomly rotated in training)"
       device: {enum: [auto, cpu, cuda], default: auto, description: "auto: CUDA when available"}
+      fmnet_max_seconds:
+        type: [number, "null"]
+        exclusiveMinimum: 0
+        default: 900
+        description: >
+          wall-clock cap of the supervised FMNet baseline's training, on top of its preset (its steps
+          cost about 3.5x SURFMNet's; null - the preset's own budget)
   presets:
     description: training schedules by name; each may also override any `model` field
     type: object
