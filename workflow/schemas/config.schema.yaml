@@ -134,7 +134,7 @@ properties:
         default: 900
         description: >
           wall-clock cap of the supervised FMNet baseline's training, on top of its preset (its steps
-          cost about 3.5x SURFMNet's; null - the preset's own budget)
+          cost more than SURFMNet's, README "Baselines"; null - the preset's own budget)
   presets:
     description: training schedules by name; each may also override any `model` field
     type: object
