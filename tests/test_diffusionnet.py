@@ -97,6 +97,57 @@ def test_learned_diffusion_gradcheck(creature):
     assert torch.allclose(diffusion(x, ops), heat_diffusion(x, times, ops))
 
 
+def _fresh_net(in_dim=16, seed=0):
+    """A network as constructed: every diffusion time at 0."""
+    torch.manual_seed(seed)
+    return DiffusionNet(in_dim, width=8, out_dim=6, n_blocks=2).double()
+
+
+def test_diffusion_times_get_a_gradient_at_initialisation(creature):
+    verts, faces, _ = creature
+    x, ops = _operators(verts, faces)
+    net = _fresh_net()
+    assert all(bool((block.diffusion.time == 0).all()) for block in net.blocks)
+    target = torch.randn(len(verts), 6, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    (net(x, ops) - target).square().sum().backward()
+    for block in net.blocks:
+        assert block.diffusion.time.grad is not None
+        assert bool((block.diffusion.time.grad != 0).all()), block.diffusion.time.grad
+
+
+def test_diffusion_times_move_under_adam(creature):
+    """A student from zero times fits a teacher that diffuses: its times leave their floor."""
+    verts, faces, _ = creature
+    x, ops = _operators(verts, faces)
+    teacher, student = _fresh_net(), _fresh_net()
+    with torch.no_grad():
+        for block in teacher.blocks:
+            block.diffusion.time.fill_(0.05)
+        target = teacher(x, ops)
+    optimiser = torch.optim.Adam(student.parameters(), lr=1e-2)
+    for _ in range(5):
+        optimiser.zero_grad()
+        (student(x, ops) - target).square().sum().backward()
+        optimiser.step()
+    for block in student.blocks:
+        assert float(block.diffusion.time.max()) > 1e-3, block.diffusion.time
+
+
+def test_clamped_times_survive_a_state_dict_round_trip(creature):
+    verts, faces, _ = creature
+    x, ops = _operators(verts, faces)
+    net = _fresh_net()
+    with torch.no_grad():
+        net.blocks[0].diffusion.time.copy_(torch.linspace(-0.1, 0.1, 8, dtype=torch.float64))
+        out = net(x, ops)  # clamps the negative times to the floor
+    assert float(net.blocks[0].diffusion.time.min()) == LearnedTimeDiffusion.MIN_TIME
+    copy = _fresh_net(seed=1)
+    copy.load_state_dict(net.state_dict())
+    assert set(net.state_dict()) == set(copy.state_dict())
+    with torch.no_grad():
+        assert torch.equal(copy(x, ops), out)
+
+
 def test_long_diffusion_tends_to_the_mean(creature):
     verts, faces, _ = creature
     _, ops = _operators(verts, faces, k=12)

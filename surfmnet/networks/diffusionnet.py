@@ -35,15 +35,25 @@ class LearnedTimeDiffusion(nn.Module):
     """Heat diffusion of each channel for its own learned time, in the spectral basis.
 
     ``x_t = Phi diag(exp(-lambda t_c)) Phi^T M x``: (V, C) -> (V, C). Times start at 0 (the
-    identity) and are clamped to be non-negative.
+    identity). Each forward first clamps the parameter's data in place to at least
+    ``MIN_TIME`` and then diffuses with the parameter itself, so the times get the loss's
+    gradient (a clamp inside the graph passes none below its minimum, and times at 0 would
+    never move).
     """
+
+    #: floor of the learned times, applied to the parameter's data before each forward
+    MIN_TIME = 1e-8
 
     def __init__(self, width: int) -> None:
         super().__init__()
         self.time = nn.Parameter(torch.zeros(width))
 
     def forward(self, x: Tensor, ops: ShapeOperators) -> Tensor:
-        return heat_diffusion(x, torch.clamp(self.time, min=1e-8), ops)
+        with torch.no_grad():
+            # on .data: no version bump, so calling the module again before backward (both shapes
+            # of a pair, every batch item) stays valid; the clamp is a no-op after the first call
+            self.time.data.clamp_(min=self.MIN_TIME)
+        return heat_diffusion(x, self.time, ops)
 
 
 def heat_diffusion(x: Tensor, times: Tensor, ops: ShapeOperators) -> Tensor:
