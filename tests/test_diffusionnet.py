@@ -148,6 +148,41 @@ def test_clamped_times_survive_a_state_dict_round_trip(creature):
         assert torch.equal(copy(x, ops), out)
 
 
+def test_dropout_is_random_in_training_only_and_zero_changes_nothing(creature):
+    verts, faces, _ = creature
+    x, ops = _operators(verts, faces)
+    torch.manual_seed(0)
+    net = DiffusionNet(16, width=8, out_dim=6, n_blocks=2, dropout=0.5).double()
+    assert [m.p for m in net.modules() if isinstance(m, torch.nn.Dropout)] == [0.5] * 4
+    with torch.no_grad():
+        net.train()
+        assert not torch.allclose(net(x, ops), net(x, ops))
+        net.eval()
+        assert torch.equal(net(x, ops), net(x, ops))
+        torch.manual_seed(0)
+        plain = DiffusionNet(16, width=8, out_dim=6, n_blocks=2).double().train()
+        torch.manual_seed(0)
+        zero = DiffusionNet(16, width=8, out_dim=6, n_blocks=2, dropout=0.0).double().train()
+        assert torch.equal(zero(x, ops), plain(x, ops)) and torch.equal(zero(x, ops), zero(x, ops))
+
+
+def test_dropout_and_fmap_mask_travel_from_the_workflow_to_the_network():
+    from surfmnet.methods.surfmnet import SURFMNet
+    from surfmnet.methods.training import configs_from_workflow
+
+    preset = {"batch_size": 1, "n_steps": 1, "lr": 1e-3, "n_samples": 0}
+    model = {**DIFFUSION, "dropout": 0.2, "fmap_mask": "resolvent"}
+    del model["n_samples"]
+    config, _ = configs_from_workflow(model, preset, 0, "wks", "cpu")
+    assert config.dropout == 0.2 and config.fmap_mask == "resolvent"
+    net = SURFMNet(config).net
+    assert {m.p for m in net.modules() if isinstance(m, torch.nn.Dropout)} == {0.2}
+    config, _ = configs_from_workflow(model, {**preset, "dropout": 0.0, "fmap_mask": "laplacian"}, 0, "wks", "cpu")
+    assert config.dropout == 0.0 and config.fmap_mask == "laplacian"
+    with pytest.raises(ValueError, match="dropout"):
+        configs_from_workflow({**model, "dropout": 1.0}, preset, 0, "wks", "cpu")
+
+
 def test_long_diffusion_tends_to_the_mean(creature):
     verts, faces, _ = creature
     _, ops = _operators(verts, faces, k=12)

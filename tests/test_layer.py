@@ -126,16 +126,25 @@ def test_subsample_vertices_mass_rescaling(perm_pair):
 
 
 
-def test_laplacian_regularised_solve_matches_a_direct_solve_and_tends_to_least_squares():
-    from surfmnet.fmap.layer import solve_fmap_laplacian
+def _spectra(seed=0, B=2, K1=6, K2=5, D=20):
+    g = torch.Generator().manual_seed(seed)
+    A_1 = torch.randn(B, K1, D, generator=g, dtype=torch.float64)
+    A_2 = torch.randn(B, K2, D, generator=g, dtype=torch.float64)
+    e_1 = torch.sort(torch.rand(B, K1, generator=g, dtype=torch.float64) * 10).values
+    e_2 = torch.sort(torch.rand(B, K2, generator=g, dtype=torch.float64) * 10).values
+    return A_1, A_2, e_1, e_2
 
-    g = torch.Generator().manual_seed(0)
-    A_1, A_2 = torch.randn(2, 6, 20, generator=g, dtype=torch.float64), torch.randn(2, 5, 20, generator=g,
-                                                                                   dtype=torch.float64)
-    e_1 = torch.sort(torch.rand(2, 6, generator=g, dtype=torch.float64) * 10).values
-    e_2 = torch.sort(torch.rand(2, 5, generator=g, dtype=torch.float64) * 10).values
+
+def _laplacian_solve(A_1, A_2, e_1, e_2, lam):
+    from surfmnet.fmap.layer import laplacian_mask, solve_fmap_masked
+
+    return solve_fmap_masked(A_1, A_2, laplacian_mask(e_1, e_2), lam)
+
+
+def test_laplacian_regularised_solve_matches_a_direct_solve_and_tends_to_least_squares():
+    A_1, A_2, e_1, e_2 = _spectra()
     lam = 0.3
-    C = solve_fmap_laplacian(A_1, A_2, e_1, e_2, lam)
+    C = _laplacian_solve(A_1, A_2, e_1, e_2, lam)
     assert C.shape == (2, 5, 6)
     # the same objective minimised by a generic solver: stack each row's ridge-weighted system
     for b in range(2):
@@ -148,9 +157,80 @@ def test_laplacian_regularised_solve_matches_a_direct_solve_and_tends_to_least_s
             row = torch.linalg.lstsq(M, rhs[:, None]).solution[:, 0]
             assert torch.allclose(C[b, i], row, atol=1e-10)
     # a vanishing weight gives plain least squares; scaling the features does not change the map
-    assert torch.allclose(solve_fmap_laplacian(A_1, A_2, e_1, e_2, 1e-12), solve_fmap(A_1, A_2, 0.0), atol=1e-8)
-    assert torch.allclose(solve_fmap_laplacian(7 * A_1, 7 * A_2, e_1, e_2, lam), C, atol=1e-10)
+    assert torch.allclose(_laplacian_solve(A_1, A_2, e_1, e_2, 1e-12), solve_fmap(A_1, A_2, 0.0), atol=1e-8)
+    assert torch.allclose(_laplacian_solve(7 * A_1, 7 * A_2, e_1, e_2, lam), C, atol=1e-10)
     # a heavy weight pushes C towards the entries where eigenvalues agree
     far = (e_1[:, None, :] / e_1[:, None, -1:] - e_2[:, :, None] / e_2[:, -1:, None]).abs() > 0.3
-    heavy = solve_fmap_laplacian(A_1, A_2, e_1, e_2, 1e4)
+    heavy = _laplacian_solve(A_1, A_2, e_1, e_2, 1e4)
     assert heavy[far].abs().max() < 0.05 * C[far].abs().max()
+
+
+def _resolvent_mask_numpy(evals_1, evals_2, gamma=0.5):
+    """ULRSSM's resolvent mask of one pair, entry by entry: D[i, j] for row i of shape 2, column j of shape 1."""
+    evals_1, evals_2 = np.asarray(evals_1, dtype=np.float64), np.asarray(evals_2, dtype=np.float64)
+    scaling = max(evals_1.max(), evals_2.max())
+    D = np.empty((len(evals_2), len(evals_1)))
+    for i, lam_2 in enumerate(evals_2):
+        for j, lam_1 in enumerate(evals_1):
+            e1, e2 = (lam_1 / scaling) ** gamma, (lam_2 / scaling) ** gamma
+            D[i, j] = (e2 / (e2**2 + 1) - e1 / (e1**2 + 1)) ** 2 + (1 / (e2**2 + 1) - 1 / (e1**2 + 1)) ** 2
+    return D
+
+
+def test_resolvent_mask_is_ulrssms_formula():
+    from surfmnet.fmap.layer import fmap_mask, resolvent_mask
+
+    _, _, e_1, e_2 = _spectra()
+    e_1[:, 0] = 0.0  # the constant function's eigenvalue
+    D = resolvent_mask(e_1, e_2)
+    assert D.shape == (2, 5, 6)
+    for b in range(2):
+        np.testing.assert_allclose(D[b].numpy(), _resolvent_mask_numpy(e_1[b], e_2[b]), rtol=1e-12, atol=1e-15)
+    # the largest eigenvalue is one shape's: the other is not rescaled to its own maximum
+    assert not np.allclose(D[0].numpy(), _resolvent_mask_numpy(e_1[0] / e_1[0].max(), e_2[0] / e_2[0].max()))
+    assert torch.equal(fmap_mask("resolvent", e_1, e_2), D)
+    # gamma enters as ULRSSM's exponent
+    np.testing.assert_allclose(resolvent_mask(e_1, e_2, gamma=1.0)[1].numpy(),
+                               _resolvent_mask_numpy(e_1[1], e_2[1], gamma=1.0), rtol=1e-12, atol=1e-15)
+
+
+def test_masks_vanish_on_the_diagonal_of_equal_spectra_and_resolvent_is_scale_free():
+    from surfmnet.fmap.layer import laplacian_mask, resolvent_mask
+
+    _, _, e_1, _ = _spectra(K1=7)
+    for mask in (laplacian_mask, resolvent_mask):
+        D = mask(e_1, e_1.clone())
+        assert torch.diagonal(D, dim1=1, dim2=2).abs().max() < 1e-15
+        assert D.min() >= 0 and D.max() > 1e-3
+    _, _, e_1, e_2 = _spectra(seed=3)
+    torch.testing.assert_close(resolvent_mask(37.5 * e_1, 37.5 * e_2), resolvent_mask(e_1, e_2), rtol=1e-12, atol=1e-15)
+    # a factor on one shape only is a different pair of spectra
+    assert not torch.allclose(resolvent_mask(2 * e_1, e_2), resolvent_mask(e_1, e_2))
+
+
+def test_resolvent_regularised_solve_is_the_per_row_system():
+    from surfmnet.fmap.layer import resolvent_mask, solve_fmap_masked
+
+    A_1, A_2, e_1, e_2 = _spectra(seed=1)
+    lam = 0.7
+    C = solve_fmap_masked(A_1, A_2, resolvent_mask(e_1, e_2), lam)
+    assert C.shape == (2, 5, 6)
+    for b in range(2):
+        a_1, a_2 = A_1[b].numpy(), A_2[b].numpy()
+        D = _resolvent_mask_numpy(e_1[b], e_2[b])
+        lam_rel = lam * np.sum(a_1**2) / a_1.shape[0]  # fmap_lambda is relative to ||A_1||_F^2 / K1
+        for i in range(5):
+            row = np.linalg.solve(a_1 @ a_1.T + lam_rel * np.diag(D[i]), a_1 @ a_2[i])
+            np.testing.assert_allclose(C[b, i].numpy(), row, rtol=1e-10, atol=1e-12)
+
+
+def test_masked_solve_rejects_a_mask_of_the_wrong_layout():
+    from surfmnet.fmap.layer import fmap_mask, laplacian_mask, solve_fmap_masked
+
+    A_1, A_2, e_1, e_2 = _spectra()
+    with pytest.raises(ValueError, match="mask must be"):
+        solve_fmap_masked(A_1, A_2, laplacian_mask(e_2, e_1), 0.1)  # (B, K1, K2): the transpose
+    with pytest.raises(ValueError, match="lam must be > 0"):
+        solve_fmap_masked(A_1, A_2, laplacian_mask(e_1, e_2), 0.0)
+    with pytest.raises(ValueError, match="unknown fmap mask"):
+        fmap_mask("heat", e_1, e_2)

@@ -139,3 +139,32 @@ def test_bf16_autocast_gives_the_same_map_as_float32(perm_pair):
     p16 = p2p_from_fmap(C16[0].double().numpy().T, e2, e1)
     assert (p32 == p16).mean() > 0.95
 
+
+
+@pytest.mark.parametrize("mask", ["laplacian", "resolvent"])
+def test_the_configured_mask_solves_training_and_evaluation_maps(perm_pair, mask):
+    import numpy as np
+
+    from surfmnet.evaluation.evaluate import EvalShape, fmap_21_from_descriptors
+    from surfmnet.fmap.layer import fmap_mask, project, solve_fmap_masked
+
+    K, lam = 12, 0.05
+    model = SURFMNet(SurfmnetConfig(in_dim=48, k_eig=K, n_blocks=1, fmap_lambda=lam, fmap_mask=mask)).double()
+    t = torch_pair(perm_pair)
+    rng = np.random.default_rng(0)
+    learned_1, learned_2 = rng.standard_normal((2, len(perm_pair["mass_1"]), 48))
+    A_1 = project(t["evecs_1"][..., :K], t["mass_1"], torch.as_tensor(learned_1)[None])
+    A_2 = project(t["evecs_2"][..., :K], t["mass_2"], torch.as_tensor(learned_2)[None])
+    e_1, e_2 = t["evals_1"][:, :K], t["evals_2"][:, :K]
+    C_12, C_21 = model.solve_maps(A_1, A_2, t["evals_1"], t["evals_2"])
+    torch.testing.assert_close(C_12, solve_fmap_masked(A_1, A_2, fmap_mask(mask, e_1, e_2), lam))
+    torch.testing.assert_close(C_21, solve_fmap_masked(A_2, A_1, fmap_mask(mask, e_2, e_1), lam))
+    other = "resolvent" if mask == "laplacian" else "laplacian"
+    assert not torch.allclose(C_12, solve_fmap_masked(A_1, A_2, fmap_mask(other, e_1, e_2), lam))
+    # evaluation solves the test maps with the checkpoint's mask
+    shapes = [EvalShape(f"s{i}", perm_pair[f"evecs_{i}"], perm_pair[f"mass_{i}"], None, None, learned,
+                        perm_pair[f"evals_{i}"]) for i, learned in ((1, learned_1), (2, learned_2))]
+    np.testing.assert_allclose(fmap_21_from_descriptors(*shapes, 1e-6, K, model), C_21[0].numpy(), atol=1e-10)
+    assert SurfmnetConfig.from_dict(model.config.to_dict()).fmap_mask == mask
+    with pytest.raises(ValueError, match="fmap_mask"):
+        SurfmnetConfig(fmap_mask="resolvant")

@@ -1,6 +1,6 @@
-"""The functional-map layer: spectral coefficients ``A = Phi^+ F`` and the closed-form
-least-squares map ``C_12``, and the vertex sub-sampling of a training step. Shape conventions:
-``docs/design/conventions.md``.
+"""The functional-map layer: spectral coefficients ``A = Phi^+ F``, the closed-form least-squares
+map ``C_12`` (plain, or regularised by a spectral mask), and the vertex sub-sampling of a
+training step. Shape conventions: ``docs/design/conventions.md``.
 """
 
 from __future__ import annotations
@@ -116,23 +116,92 @@ def solve_fmap(A_1: Tensor, A_2: Tensor, eps: float = 1e-6) -> Tensor:
     return X.transpose(1, 2)  # (B, K2, K1)
 
 
-def solve_fmap_laplacian(A_1: Tensor, A_2: Tensor, evals_1: Tensor, evals_2: Tensor, lam: float) -> Tensor:
-    """Functional map with a Laplacian-commutativity regulariser in the solve (as GeomFmaps,
-    Donati et al. 2020, and the ULRSSM family):
+#: masks of the regularised solve: GeomFmaps' Laplacian mask, ULRSSM's resolvent mask
+FMAP_MASKS = ("laplacian", "resolvent")
 
-    ``C_12 = argmin_C ||C A_1 - A_2||^2 + lam' sum_ij C_ij^2 (l1_j - l2_i)^2``,
+#: exponent of the resolvent mask (ULRSSM's ``resolvant_gamma``)
+RESOLVENT_GAMMA = 0.5
 
-    with eigenvalues normalised per shape (``l = lambda / lambda_K``) and ``lam' = lam *
-    ||A_1||_F^2 / K1``, so that neither the feature scale nor the shape's size changes the
-    balance. The problem separates by rows: row i solves ``(A_1 A_1^T + lam' diag(mu_i)) c_i =
-    A_1 a_i``, ``mu_ij = (l1_j - l2_i)^2``. ``lam = 0`` is plain least squares (use
+
+def _check_evals(evals_1: Tensor, evals_2: Tensor) -> None:
+    if evals_1.ndim != 2 or evals_2.ndim != 2 or evals_1.shape[0] != evals_2.shape[0]:
+        raise ValueError(f"evals must be (B, K1) and (B, K2), got {tuple(evals_1.shape)}, {tuple(evals_2.shape)}")
+
+
+def laplacian_mask(evals_1: Tensor, evals_2: Tensor) -> Tensor:
+    """GeomFmaps' (Donati et al. 2020) Laplacian mask ``D_ij = (l1_j - l2_i)^2``, with each
+    shape's eigenvalues normalised by its largest (``l = lambda / lambda_K``).
+
+    Parameters
+    ----------
+    evals_1, evals_2 : (B, K1), (B, K2) float
+        Ascending eigenvalues of each shape.
+
+    Returns
+    -------
+    D_21 : (B, K2, K1) float
+        Row i indexes shape 2's basis, column j shape 1's (the layout of ``C_12``).
+    """
+    _check_evals(evals_1, evals_2)
+    l1 = evals_1 / evals_1[:, -1:].clamp_min(torch.finfo(evals_1.dtype).tiny)
+    l2 = evals_2 / evals_2[:, -1:].clamp_min(torch.finfo(evals_2.dtype).tiny)
+    return (l1[:, None, :] - l2[:, :, None]).square()
+
+
+def resolvent_mask(evals_1: Tensor, evals_2: Tensor, gamma: float = RESOLVENT_GAMMA) -> Tensor:
+    """ULRSSM's (Cao, Roetzer, Bernard 2023) resolvent mask, after Ren et al.'s resolvent
+    commutativity: with ``e = (lambda / s)^gamma``, ``s`` the largest eigenvalue of the two
+    shapes together, each eigenvalue becomes the point ``(e, 1) / (e^2 + 1)`` and
+    ``D_ij = |r(e2_i) - r(e1_j)|^2``. Scaling both shapes' eigenvalues by one factor leaves it
+    unchanged; eigenvalues are clamped at 0 first (the first is ~0, possibly slightly negative).
+
+    Parameters
+    ----------
+    evals_1, evals_2 : (B, K1), (B, K2) float
+    gamma : float, > 0
+
+    Returns
+    -------
+    D_21 : (B, K2, K1) float
+        Row i indexes shape 2's basis, column j shape 1's (the layout of ``C_12``).
+    """
+    _check_evals(evals_1, evals_2)
+    if gamma <= 0:
+        raise ValueError(f"gamma must be > 0, got {gamma}")
+    evals_1, evals_2 = evals_1.clamp_min(0), evals_2.clamp_min(0)
+    scaling = torch.maximum(evals_1.amax(dim=1), evals_2.amax(dim=1)).clamp_min(torch.finfo(evals_1.dtype).tiny)
+    e1 = (evals_1 / scaling[:, None]) ** gamma  # (B, K1)
+    e2 = (evals_2 / scaling[:, None]) ** gamma  # (B, K2)
+    gamma1, gamma2 = e1 / (e1.square() + 1), 1 / (e1.square() + 1)  # (B, K1): columns j
+    sigma1, sigma2 = e2 / (e2.square() + 1), 1 / (e2.square() + 1)  # (B, K2): rows i
+    return (sigma1[:, :, None] - gamma1[:, None, :]).square() + (sigma2[:, :, None] - gamma2[:, None, :]).square()
+
+
+def fmap_mask(kind: str, evals_1: Tensor, evals_2: Tensor) -> Tensor:
+    """The mask ``kind`` in :data:`FMAP_MASKS` of the pair: (B, K2, K1), the layout of ``C_12``."""
+    if kind == "laplacian":
+        return laplacian_mask(evals_1, evals_2)
+    if kind == "resolvent":
+        return resolvent_mask(evals_1, evals_2)
+    raise ValueError(f"unknown fmap mask {kind!r}; use one of {FMAP_MASKS}")
+
+
+def solve_fmap_masked(A_1: Tensor, A_2: Tensor, D_21: Tensor, lam: float) -> Tensor:
+    """Functional map with a mask-weighted regulariser in the solve (GeomFmaps, ULRSSM):
+
+    ``C_12 = argmin_C ||C A_1 - A_2||^2 + lam' sum_ij D_ij C_ij^2``,
+
+    with ``lam' = lam * ||A_1||_F^2 / K1`` (a relative weight, so that the features' scale does
+    not change the balance). The problem separates by rows: row i solves
+    ``(A_1 A_1^T + lam' diag(D_i)) c_i = A_1 a_i``. ``lam = 0`` is plain least squares (use
     :func:`solve_fmap`, which is stabler there).
 
     Parameters
     ----------
     A_1 : (B, K1, D) float
     A_2 : (B, K2, D) float
-    evals_1, evals_2 : (B, K1), (B, K2) float
+    D_21 : (B, K2, K1) float, >= 0
+        The mask, e.g. :func:`laplacian_mask` or :func:`resolvent_mask`.
     lam : float, > 0
 
     Returns
@@ -141,16 +210,14 @@ def solve_fmap_laplacian(A_1: Tensor, A_2: Tensor, evals_1: Tensor, evals_2: Ten
     """
     if lam <= 0:
         raise ValueError(f"lam must be > 0 (lam = 0: solve_fmap), got {lam}")
+    if A_1.ndim != 3 or A_2.ndim != 3 or A_1.shape[0] != A_2.shape[0] or A_1.shape[2] != A_2.shape[2]:
+        raise ValueError(f"A_1, A_2 must be (B, K, D) sharing B and D, got {tuple(A_1.shape)}, {tuple(A_2.shape)}")
     B, K1, D = A_1.shape
     K2 = A_2.shape[1]
-    if evals_1.shape != (B, K1) or evals_2.shape != (B, K2):
-        raise ValueError(f"evals must be (B, K1) = {(B, K1)} and (B, K2) = {(B, K2)}, got "
-                         f"{tuple(evals_1.shape)}, {tuple(evals_2.shape)}")
-    l1 = evals_1 / evals_1[:, -1:].clamp_min(torch.finfo(evals_1.dtype).tiny)
-    l2 = evals_2 / evals_2[:, -1:].clamp_min(torch.finfo(evals_2.dtype).tiny)
-    mu = (l1[:, None, :] - l2[:, :, None]).square()  # (B, K2, K1)
+    if D_21.shape != (B, K2, K1):
+        raise ValueError(f"the mask must be (B, K2, K1) = {(B, K2, K1)}, got {tuple(D_21.shape)}")
     scale = (A_1.square().sum(dim=(1, 2)) / K1).clamp_min(torch.finfo(A_1.dtype).tiny)  # (B,)
     gram = A_1 @ A_1.transpose(1, 2)  # (B, K1, K1)
-    systems = gram[:, None] + torch.diag_embed(lam * scale[:, None, None] * mu)  # (B, K2, K1, K1)
+    systems = gram[:, None] + torch.diag_embed(lam * scale[:, None, None] * D_21)  # (B, K2, K1, K1)
     rhs = (A_2 @ A_1.transpose(1, 2))[..., None]  # (B, K2, K1, 1): row i is A_1 a_i
     return torch.linalg.solve(systems, rhs)[..., 0]  # (B, K2, K1)

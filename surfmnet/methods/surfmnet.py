@@ -16,7 +16,15 @@ import torch
 import torch.nn as nn
 from torch import Tensor
 
-from surfmnet.fmap.layer import _check_spectral, project, solve_fmap, solve_fmap_laplacian, subsample_vertices
+from surfmnet.fmap.layer import (
+    FMAP_MASKS,
+    _check_spectral,
+    fmap_mask,
+    project,
+    solve_fmap,
+    solve_fmap_masked,
+    subsample_vertices,
+)
 from surfmnet.fmap.penalties import (
     bijectivity_loss,
     coupling_loss,
@@ -62,9 +70,16 @@ class SurfmnetConfig:
     diffusion_k : int
         DiffusionNet only: eigenpairs of its learned diffusion (paper: 128), independent of the
         functional maps' ``k_eig``.
+    dropout : float
+        DiffusionNet only: dropout probability before each linear layer of a block's MLP but the
+        first (as the reference MiniMLP); 0: none.
     fmap_lambda : float
-        Weight of the Laplacian-commutativity regulariser inside the map solve (0: the paper's
-        plain least squares), see :func:`surfmnet.fmap.layer.solve_fmap_laplacian`.
+        Relative weight of the mask regulariser inside the map solve (0: the paper's plain least
+        squares), see :func:`surfmnet.fmap.layer.solve_fmap_masked`.
+    fmap_mask : str
+        The solve's mask when ``fmap_lambda > 0``, see ``FMAP_MASKS``: ``"laplacian"``
+        (GeomFmaps, :func:`~surfmnet.fmap.layer.laplacian_mask`) or ``"resolvent"`` (ULRSSM,
+        :func:`~surfmnet.fmap.layer.resolvent_mask`).
     coupling_weight, coupling_tau : float
         Weight (0: off, as SURFMNet) and softmax temperature of the spatial-spectral coupling
         term, see :func:`surfmnet.fmap.penalties.coupling_loss`.
@@ -116,7 +131,9 @@ class SurfmnetConfig:
     width: int = 128
     out_dim: int = 128
     diffusion_k: int = 128
+    dropout: float = 0.0
     fmap_lambda: float = 0.0
+    fmap_mask: str = "laplacian"
     coupling_weight: float = 0.0
     coupling_tau: float = 0.07
     coupling_samples: int = 0
@@ -158,6 +175,10 @@ class SurfmnetConfig:
             raise ValueError("width, out_dim and diffusion_k must be positive")
         if self.fmap_lambda < 0:
             raise ValueError(f"fmap_lambda must be >= 0, got {self.fmap_lambda}")
+        if self.fmap_mask not in FMAP_MASKS:
+            raise ValueError(f"fmap_mask must be one of {FMAP_MASKS}, got {self.fmap_mask!r}")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
         if self.coupling_samples < 0:
             raise ValueError(f"coupling_samples must be >= 0, got {self.coupling_samples}")
         if self.coupling_weight < 0 or self.coupling_tau <= 0:
@@ -275,7 +296,7 @@ class SURFMNet(nn.Module):
         self.config = config if config is not None else SurfmnetConfig()
         c = self.config
         if c.backbone == "diffusion":
-            self.net: nn.Module = DiffusionNet(c.in_dim, c.width, c.out_dim, c.n_blocks)
+            self.net: nn.Module = DiffusionNet(c.in_dim, c.width, c.out_dim, c.n_blocks, c.dropout)
         else:
             self.net = DescriptorNet(c)
         self.criterion = SurfmnetLoss(self.config)
@@ -335,7 +356,8 @@ class SURFMNet(nn.Module):
 
     def solve_maps(self, A_1: Tensor, A_2: Tensor, evals_1: Tensor | None = None,
                    evals_2: Tensor | None = None) -> tuple[Tensor, Tensor]:
-        """C_12 (B, K, K) and C_21 from spectral coefficients A_i (B, K, F), with the configured solver."""
+        """C_12 (B, K, K) and C_21 from spectral coefficients A_i (B, K, F), with the configured solver
+        (plain least squares, or regularised by ``fmap_mask`` when ``fmap_lambda > 0``)."""
         lam = self.config.fmap_lambda
         if lam == 0:
             return solve_fmap(A_1, A_2, self.config.fmap_eps), solve_fmap(A_2, A_1, self.config.fmap_eps)
@@ -343,7 +365,9 @@ class SURFMNet(nn.Module):
             raise ValueError("fmap_lambda > 0 needs the eigenvalues of both shapes")
         K = self.config.k_eig
         e_1, e_2 = evals_1[:, :K], evals_2[:, :K]
-        return solve_fmap_laplacian(A_1, A_2, e_1, e_2, lam), solve_fmap_laplacian(A_2, A_1, e_2, e_1, lam)
+        mask = self.config.fmap_mask
+        return (solve_fmap_masked(A_1, A_2, fmap_mask(mask, e_1, e_2), lam),
+                solve_fmap_masked(A_2, A_1, fmap_mask(mask, e_2, e_1), lam))
 
     def descriptors(self, feats: Tensor, ops: list[ShapeOperators] | None = None) -> Tensor:
         """The network on (B, V, D) descriptors -> (B, V, F), under autocast when

@@ -75,8 +75,8 @@ class ShapeTensors:
 
 #: model fields a workflow ``model`` section, a preset or a study override may set
 MODEL_KEYS = ("backbone", "n_blocks", "activation", "k_eig", "weights", "enabled", "e4_fraction", "e4_scale",
-              "e4_normalise", "e3_evals", "zero_init", "width", "out_dim", "diffusion_k", "fmap_lambda",
-              "coupling_weight", "coupling_tau", "coupling_samples")
+              "e4_normalise", "e3_evals", "zero_init", "width", "out_dim", "diffusion_k", "dropout",
+              "fmap_lambda", "fmap_mask", "coupling_weight", "coupling_tau", "coupling_samples")
 #: schedule fields of a preset (and of study overrides)
 SCHEDULE_KEYS = ("batch_size", "n_steps", "lr", "n_samples", "checkpoint_every", "precision", "max_seconds",
                  "grad_norm_every")

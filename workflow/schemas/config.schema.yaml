@@ -56,10 +56,24 @@ $defs:
     width: {type: integer, minimum: 1, description: "DiffusionNet: width of its blocks"}
     out_dim: {type: integer, minimum: 1, description: "DiffusionNet: width of its output features"}
     diffusion_k: {type: integer, minimum: 2, description: "DiffusionNet: eigenpairs of its learned diffusion"}
+    dropout:
+      type: number
+      minimum: 0
+      exclusiveMaximum: 1
+      description: >
+        DiffusionNet: dropout probability before each linear layer of a block's MLP but the first
+        (as the reference MiniMLP; 0 - none)
     fmap_lambda:
       type: number
       minimum: 0
-      description: Laplacian-commutativity regulariser inside the map solve (0 - the paper's plain least squares)
+      description: >
+        weight of the mask regulariser inside the map solve, relative to ||A_1||_F^2 / K (the
+        features' mean squared singular value; 0 - the paper's plain least squares)
+    fmap_mask:
+      enum: [laplacian, resolvent]
+      description: >
+        the map solve's mask when fmap_lambda > 0 - laplacian (GeomFmaps, (l1_j - l2_i)^2 on
+        lambda / lambda_K per shape) or resolvent (ULRSSM, gamma 0.5; docs/design/diffusionnet.md)
     coupling_weight:
       type: number
       minimum: 0
@@ -85,9 +99,11 @@ properties:
     default: {}
     properties:
       laplacian:
-        enum: [cotan, robust]
+        enum: [cotan, robust, auto]
         default: cotan
-        description: cotan, or robust (intrinsic Delaunay, for non-manifold input)
+        description: >
+          cotan (manifold meshes only), robust (intrinsic Delaunay, accepts non-manifold input), or
+          auto (cotan where a mesh is manifold, robust where not, with a warning naming the file)
       k_eig:
         type: integer
         minimum: 2
@@ -177,7 +193,9 @@ properties:
         width: {$ref: "#/$defs/model_fields/width"}
         out_dim: {$ref: "#/$defs/model_fields/out_dim"}
         diffusion_k: {$ref: "#/$defs/model_fields/diffusion_k"}
+        dropout: {$ref: "#/$defs/model_fields/dropout"}
         fmap_lambda: {$ref: "#/$defs/model_fields/fmap_lambda"}
+        fmap_mask: {$ref: "#/$defs/model_fields/fmap_mask"}
         coupling_weight: {$ref: "#/$defs/model_fields/coupling_weight"}
         coupling_tau: {$ref: "#/$defs/model_fields/coupling_tau"}
         coupling_samples: {$ref: "#/$defs/model_fields/coupling_samples"}
@@ -201,7 +219,9 @@ properties:
       width: {$ref: "#/$defs/model_fields/width", default: 128}
       out_dim: {$ref: "#/$defs/model_fields/out_dim", default: 128}
       diffusion_k: {$ref: "#/$defs/model_fields/diffusion_k", default: 128}
+      dropout: {$ref: "#/$defs/model_fields/dropout", default: 0.0}
       fmap_lambda: {$ref: "#/$defs/model_fields/fmap_lambda", default: 0.0}
+      fmap_mask: {$ref: "#/$defs/model_fields/fmap_mask", default: laplacian}
       coupling_weight: {$ref: "#/$defs/model_fields/coupling_weight", default: 0.0}
       coupling_tau: {$ref: "#/$defs/model_fields/coupling_tau", default: 0.07}
       coupling_samples: {$ref: "#/$defs/model_fields/coupling_samples", default: 0}
@@ -234,7 +254,9 @@ properties:
           width: {$ref: "#/$defs/model_fields/width"}
           out_dim: {$ref: "#/$defs/model_fields/out_dim"}
           diffusion_k: {$ref: "#/$defs/model_fields/diffusion_k"}
+          dropout: {$ref: "#/$defs/model_fields/dropout"}
           fmap_lambda: {$ref: "#/$defs/model_fields/fmap_lambda"}
+          fmap_mask: {$ref: "#/$defs/model_fields/fmap_mask"}
           coupling_weight: {$ref: "#/$defs/model_fields/coupling_weight"}
           coupling_tau: {$ref: "#/$defs/model_fields/coupling_tau"}
           coupling_samples: {$ref: "#/$defs/model_fields/coupling_samples"}
