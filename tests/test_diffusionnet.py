@@ -301,3 +301,37 @@ def test_sampled_coupling_is_the_full_term_when_every_vertex_is_drawn(dataset, o
     # vertices, so only the smaller one is complete)
     assert losses[V] == pytest.approx(losses[0], rel=0.2)
     assert np.isfinite(losses[V // 2]) and losses[V // 2] > 0
+
+
+def test_sampled_coupling_draws_vertices_and_passes_gradients(dataset, operators):
+    """coupling_samples < V: the term changes with the draw, stays near the full term on average,
+    and its gradient reaches the network."""
+    from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
+    from surfmnet.methods.training import load_shapes, sample_batch
+
+    root, caches, _ = dataset
+    names = ["shape_000", "shape_001"]
+    shapes = load_shapes([caches[n] for n in names], 20, "wks", 100, torch.device("cpu"),
+                         [operators[n] for n in names], 40)
+    V = min(len(s.mass) for s in shapes)
+    models = {}
+    for samples in (0, V // 3):
+        torch.manual_seed(0)
+        models[samples] = SURFMNet(SurfmnetConfig(**{**DIFFUSION, "in_dim": 100, "coupling_weight": 1.0,
+                                                     "coupling_samples": samples}))
+    batch = sample_batch(shapes, 1, 0, torch.Generator().manual_seed(1))
+    with torch.no_grad():
+        full = float(models[0].loss(batch, torch.Generator().manual_seed(2))["coupling"])
+        sampled = [float(models[V // 3].loss(batch, torch.Generator().manual_seed(seed))["coupling"])
+                   for seed in range(12)]
+    assert len(set(sampled)) == len(sampled)  # every draw a different subset
+    # an estimate of the full term (the softmax over a third of the vertices biases it a little)
+    assert np.mean(sampled) == pytest.approx(full, rel=0.1)
+    assert not any(value == full for value in sampled)
+    model = models[V // 3]
+    model.zero_grad()
+    model.loss(batch, torch.Generator().manual_seed(3))["coupling"].backward()
+    grads = [p.grad for p in model.net.parameters()]
+    assert all(g is not None and torch.isfinite(g).all() for g in grads)
+    assert sum(float(g.abs().sum()) for g in grads) > 0
+

@@ -148,3 +148,29 @@ def test_coupling_vanishes_at_the_map_its_features_induce():
                            torch.nn.functional.pad(mass, (0, 5)), pad(evecs_2), torch.nn.functional.pad(mass, (0, 5)),
                            tau=0.01)
     assert float(padded) < 1e-12
+
+
+def test_coupling_tells_a_map_from_its_transpose():
+    """Shape 2's basis is shape 1's (vertices permuted) rotated by a non-symmetric orthogonal R:
+    ``Phi_2 = P Phi_1 R``. A function ``Phi_1 a`` on shape 1 is ``P Phi_1 a = Phi_2 R^T a`` on
+    shape 2, so C_12 = R^T and C_21 = R (``docs/design/conventions.md``: C_12 maps shape 1's
+    coefficients to shape 2's)."""
+    from surfmnet.fmap.penalties import coupling_loss
+
+    g = torch.Generator().manual_seed(1)
+    V, K = 40, 6
+    evecs_1 = torch.linalg.qr(torch.randn(V, K, generator=g, dtype=torch.float64))[0][None]
+    R = torch.linalg.qr(torch.randn(K, K, generator=g, dtype=torch.float64))[0]
+    assert (R - R.T).abs().max() > 0.5  # far from symmetric
+    mass = torch.ones(1, V, dtype=torch.float64)
+    perm = torch.randperm(V, generator=g)
+    evecs_2 = evecs_1[:, perm] @ R
+    feats_1 = torch.eye(V, dtype=torch.float64)[None]
+    feats_2 = feats_1[:, perm]
+    C_12, C_21 = R.T[None], R[None]
+    assert float(coupling_loss(C_12, C_21, feats_1, feats_2, evecs_1, mass, evecs_2, mass, tau=0.01)) < 1e-12
+    swapped = coupling_loss(C_21, C_12, feats_1, feats_2, evecs_1, mass, evecs_2, mass, tau=0.01)
+    assert float(swapped) > 1.0
+    # each direction on its own: only C_12 transposed is also wrong
+    assert float(coupling_loss(C_21, C_21, feats_1, feats_2, evecs_1, mass, evecs_2, mass, tau=0.01)) > 0.5
+
