@@ -53,8 +53,9 @@ def _match_pair(args: argparse.Namespace) -> int:
     diffusion = cfg.backbone == "diffusion"
     # the training caches' basis size: WKS/HKS depend on it, and the diffusion backbone needs its own K
     k = max(cfg.k_eig, int(pre.get("k", cfg.k_eig)), cfg.diffusion_k if diffusion else 0)
+    laplacian = match_laplacian(args.laplacian, pre.get("laplacian", "cotan"))
     for path in (args.source, args.target):
-        data = preprocess_in_memory(path, k=k, laplacian=pre.get("laplacian", "cotan"),
+        data = preprocess_in_memory(path, k=k, laplacian=laplacian,
                                     shot_radius=float(pre.get("shot_radius", 0.05)),
                                     shot_bins=int(pre.get("shot_bins", 11)),
                                     wks_energies=int(pre.get("wks_energies", 100)),
@@ -84,6 +85,15 @@ def _match_pair(args: argparse.Namespace) -> int:
     return 0
 
 
+def match_laplacian(requested: str, trained: str) -> str:
+    """The ``preprocess.laplacian`` choice ``surfmnet match`` preprocesses with: ``auto`` keeps a
+    model trained on the robust Laplacian on it, and otherwise means cotan where a mesh is
+    manifold and robust where not; ``cotan`` and ``robust`` are taken as asked."""
+    if requested == "auto" and trained == "robust":
+        return "robust"
+    return requested
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="surfmnet", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -98,6 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="vertices each ICP iteration fits its map on (0: all; the workflow's default is 1000)")
     m.add_argument("--precision", default="bf16", choices=["float32", "bf16"],
                    help="the feature network's precision (bf16: autocast, as the workflow's default)")
+    m.add_argument("--laplacian", default="auto", choices=["cotan", "robust", "auto"],
+                   help="auto (default): cotan where a mesh is manifold, the robust Laplacian where not (with a "
+                        "warning), robust throughout for a model trained on it; cotan refuses non-manifold meshes")
     m.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     m.set_defaults(func=_match)
     return parser

@@ -34,6 +34,16 @@ def deformed_sphere(k: int = 30, subdiv: int = 3):
     return v, f, evals, evecs, M.diagonal()
 
 
+def with_fin(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The mesh with one extra triangle on the edge (faces[0, 0], faces[0, 1]): that edge is then
+    shared by three faces (non-manifold), the mesh stays one connected component."""
+    a, b, c = faces[0]
+    normal = np.cross(verts[b] - verts[a], verts[c] - verts[a])
+    edge = np.linalg.norm(verts[b] - verts[a])
+    tip = (verts[a] + verts[b]) / 2 + edge * normal / np.linalg.norm(normal)
+    return np.vstack([verts, tip]), np.vstack([faces, [a, b, len(verts)]])
+
+
 def torch_pair(p, dtype=torch.float64):
     return {k: torch.as_tensor(p[k], dtype=dtype)[None] for k in
             ("evecs_1", "mass_1", "evals_1", "feats_1", "evecs_2", "mass_2", "evals_2", "feats_2")}

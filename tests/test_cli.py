@@ -62,3 +62,34 @@ def test_cli_match_with_a_diffusion_model_agrees_with_the_workflow(dataset, tmp_
     workflow_map = np.loadtxt(tmp_path / "eval" / "maps" / f"{TEST[0]}__{TEST[1]}.txt", dtype=np.int64)
     # the same preprocessing and network on the fly: the same map up to float noise
     assert np.mean(np.loadtxt(out, dtype=np.int64) == workflow_map) > 0.95
+
+
+def test_cli_matches_a_non_manifold_mesh_with_the_auto_laplacian(dataset, tmp_path):
+    from conftest import write_off
+    from helpers import with_fin
+
+    from surfmnet.cli import match_laplacian
+    from surfmnet.geometry.mesh import read_mesh_arrays
+
+    root, caches, _ = dataset
+    train([caches["shape_000"], caches["shape_001"]], tmp_path / "m.pt", tmp_path / "l.csv",
+          SurfmnetConfig(**MODEL), quick_config(n_steps=3), progress=False)
+    src = write_off(tmp_path / "finned.off", *with_fin(*read_mesh_arrays(root / "data" / "off" / f"{TEST[0]}.off")))
+    tgt = root / "data" / "off" / f"{TEST[1]}.off"
+    out = tmp_path / "map.txt"
+    command = [sys.executable, "-m", "surfmnet.cli", "match", str(src), str(tgt), "--model", str(tmp_path / "m.pt"),
+               "-o", str(out)]
+    for extra in ([], ["--laplacian", "auto"]):  # auto is the default
+        out.unlink(missing_ok=True)
+        proc = subprocess.run(command + extra, capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        assert "finned.off" in proc.stderr and "robust Laplacian" in proc.stderr  # the warning
+        p2p = np.loadtxt(out, dtype=np.int64)
+        assert len(p2p) == len(read_mesh_arrays(src)[0]) and p2p.max() < len(read_mesh_arrays(tgt)[0])
+    refused = subprocess.run(command + ["--laplacian", "cotan"], capture_output=True, text=True)
+    assert refused.returncode == 1 and "Traceback" not in refused.stderr
+    assert "finned.off" in refused.stderr and "non-manifold" in refused.stderr and "--laplacian" in refused.stderr
+    # auto keeps a model trained on the robust Laplacian on it; explicit choices are taken as asked
+    assert match_laplacian("auto", "robust") == "robust" and match_laplacian("auto", "cotan") == "auto"
+    assert match_laplacian("cotan", "robust") == "cotan" and match_laplacian("robust", "cotan") == "robust"
+

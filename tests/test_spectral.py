@@ -78,3 +78,49 @@ def test_too_many_eigenpairs_is_a_clear_error(sphere):
     L, mass = laplacian(verts, faces)
     with pytest.raises(ValueError, match="vertices"):
         eigenbasis(L, mass, len(verts))
+
+
+def test_auto_laplacian_is_cotan_on_manifold_meshes_and_robust_elsewhere(sphere, caplog):
+    from helpers import with_fin
+
+    from surfmnet.geometry.spectral import resolve_laplacian
+
+    verts, faces = sphere
+    assert resolve_laplacian("auto", faces, "ball.off") == "cotan"
+    assert resolve_laplacian("cotan", with_fin(verts, faces)[1]) == "cotan"  # as asked
+    with caplog.at_level("WARNING"):
+        assert resolve_laplacian("auto", with_fin(verts, faces)[1], "finned.off") == "robust"
+    assert "finned.off" in caplog.text and "robust" in caplog.text
+    with pytest.raises(ValueError, match="unknown Laplacian"):
+        resolve_laplacian("belt", faces)
+
+
+def test_workflow_preprocesses_a_non_manifold_mesh_with_auto_and_refuses_it_with_cotan(tmp_path, caplog):
+    from conftest import write_off
+    from helpers import with_fin
+
+    from surfmnet.errors import InputError
+    from surfmnet.geometry.synthetic import make_shape
+    from surfmnet.workflow.stages import compute_spectral, prepare_mesh
+
+    verts, faces, _ = make_shape(0, n_vertices=400, seed=0)
+    path = write_off(tmp_path / "finned.off", *with_fin(verts, faces))
+    with pytest.raises(InputError, match="finned.off.*non-manifold"):
+        prepare_mesh(path, tmp_path / "cotan.mesh.h5", dataset="d", shape="finned")
+    with caplog.at_level("WARNING"):
+        prepare_mesh(path, tmp_path / "auto.mesh.h5", dataset="d", shape="finned", laplacian="auto")
+        compute_spectral(tmp_path / "auto.mesh.h5", tmp_path / "auto.spectral.h5", k=20, laplacian="auto")
+    assert "finned.off" in caplog.text and "robust" in caplog.text
+    from surfmnet.cache import read_h5
+
+    spectral, attrs = read_h5(tmp_path / "auto.spectral.h5", ["evals"])
+    assert attrs["params"] == {"k": 20, "laplacian": "auto", "laplacian_used": "robust"}
+    assert abs(spectral["evals"][0]) < 1e-6 and np.all(np.diff(spectral["evals"]) >= -1e-9)
+    # a manifold mesh: auto is cotan, the same spectrum
+    plain = write_off(tmp_path / "plain.off", verts, faces)
+    for kind in ("cotan", "auto"):
+        prepare_mesh(plain, tmp_path / f"{kind}.mesh.h5", dataset="d", shape="plain", laplacian=kind)
+        compute_spectral(tmp_path / f"{kind}.mesh.h5", tmp_path / f"{kind}.spectral.h5", k=20, laplacian=kind)
+    evals = [read_h5(tmp_path / f"{kind}.spectral.h5", ["evals"])[0]["evals"] for kind in ("cotan", "auto")]
+    np.testing.assert_array_equal(*evals)
+

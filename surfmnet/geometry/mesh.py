@@ -263,7 +263,8 @@ def validate_mesh(
         if len(bad_edges):
             raise InputError(
                 path, f"non-manifold: {len(bad_edges)} edge(s) shared by more than two faces "
-                f"(first: vertices {bad_edges[0].tolist()}); set `laplacian: robust` to accept it",
+                f"(first: vertices {bad_edges[0].tolist()}); set `laplacian: robust` or `auto` "
+                "(surfmnet match: --laplacian robust or auto) to accept it",
             )
     if not allow_multiple_components:
         n_comp = count_components(len(verts), faces)

@@ -8,16 +8,20 @@ matrix ``M``. Eigenvectors are M-orthonormal: ``evecs.T @ diag(mass) @ evecs = I
 from __future__ import annotations
 
 import logging
+import os
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
-from surfmnet.geometry.mesh import face_areas
+from surfmnet.geometry.mesh import face_areas, nonmanifold_edges
 
 logger = logging.getLogger(__name__)
 
+#: the Laplacians :func:`laplacian` builds
 LAPLACIAN_KINDS = ("cotan", "robust")
+#: what a configuration may ask for: a Laplacian, or ``auto`` (see :func:`resolve_laplacian`)
+LAPLACIAN_CHOICES = (*LAPLACIAN_KINDS, "auto")
 
 
 def cotangent_laplacian(verts: np.ndarray, faces: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
@@ -75,6 +79,24 @@ def laplacian(verts: np.ndarray, faces: np.ndarray, kind: str = "cotan") -> tupl
     if kind == "robust":
         return robust_laplacian(verts, faces)
     raise ValueError(f"unknown Laplacian kind {kind!r}; use one of {LAPLACIAN_KINDS}")
+
+
+def resolve_laplacian(choice: str, faces: np.ndarray, path: str | os.PathLike = "mesh") -> str:
+    """The Laplacian a mesh gets when ``choice`` (in :data:`LAPLACIAN_CHOICES`) is asked for.
+
+    ``auto``: cotan where every edge has at most two faces, else the robust Laplacian, with a
+    warning naming ``path``; ``cotan`` and ``robust`` are returned as they are.
+    """
+    if choice not in LAPLACIAN_CHOICES:
+        raise ValueError(f"unknown Laplacian {choice!r}; use one of {LAPLACIAN_CHOICES}")
+    if choice != "auto":
+        return choice
+    bad_edges = nonmanifold_edges(np.asarray(faces, dtype=np.int64))
+    if not len(bad_edges):
+        return "cotan"
+    logger.warning("%s: non-manifold (%d edge(s) shared by more than two faces, first: vertices %s); "
+                   "using the robust Laplacian", path, len(bad_edges), bad_edges[0].tolist())
+    return "robust"
 
 
 def eigenbasis(L: sp.spmatrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:

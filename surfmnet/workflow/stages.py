@@ -30,7 +30,7 @@ def prepare_mesh(mesh_path: str | os.PathLike, out_path: str | os.PathLike, *, d
     this shape. ``vts``: read from ``gt_path``; ``identity``: vertex i is point i.
     """
     t0 = time.perf_counter()
-    mesh = load_mesh(mesh_path, allow_nonmanifold=(laplacian == "robust"))
+    mesh = load_mesh(mesh_path, allow_nonmanifold=_accepts_nonmanifold(laplacian))
     verts, faces = mesh.verts, mesh.faces
     corres = None
     if ground_truth == "vts" and gt_path is not None:
@@ -69,21 +69,35 @@ def prepare_mesh(mesh_path: str | os.PathLike, out_path: str | os.PathLike, *, d
     return {"n_vertices": len(verts), "seconds": seconds}
 
 
+def _accepts_nonmanifold(laplacian: str) -> bool:
+    """Whether a mesh may keep non-manifold edges under the ``preprocess.laplacian`` choice."""
+    from surfmnet.geometry.spectral import LAPLACIAN_CHOICES
+
+    if laplacian not in LAPLACIAN_CHOICES:
+        raise ValueError(f"unknown Laplacian {laplacian!r}; use one of {LAPLACIAN_CHOICES}")
+    return laplacian != "cotan"
+
+
 def compute_spectral(mesh_h5: str | os.PathLike, out_path: str | os.PathLike, *, k: int,
                      laplacian: str = "cotan") -> dict[str, Any]:
-    """Laplace–Beltrami operator and its first ``k`` eigenpairs, computed in float64."""
-    from surfmnet.geometry.spectral import eigenbasis
+    """Laplace–Beltrami operator and its first ``k`` eigenpairs, computed in float64.
+
+    ``laplacian: auto`` records the Laplacian the mesh got as ``laplacian_used``."""
+    from surfmnet.geometry.spectral import eigenbasis, resolve_laplacian
     from surfmnet.geometry.spectral import laplacian as build_laplacian
 
     t0 = time.perf_counter()
     data, attrs = read_h5(mesh_h5, ["verts", "faces"])
-    L, mass = build_laplacian(data["verts"], data["faces"].astype(np.int64), kind=laplacian)
+    faces = data["faces"].astype(np.int64)
+    kind = resolve_laplacian(laplacian, faces, attrs.get("source_file", mesh_h5))
+    L, mass = build_laplacian(data["verts"], faces, kind=kind)
     if len(data["verts"]) <= k + 1:
         raise InputError(attrs.get("source_file", mesh_h5),
                          f"mesh has {len(data['verts'])} vertices, too few for k={k} eigenpairs")
     evals, evecs = eigenbasis(L, mass, k)
     write_h5(out_path, {"mass": mass, "evals": evals, "evecs": evecs},
-             {"format_version": FORMAT_VERSION, "params": {"k": k, "laplacian": laplacian}},
+             {"format_version": FORMAT_VERSION,
+              "params": {"k": k, "laplacian": laplacian, **({"laplacian_used": kind} if laplacian == "auto" else {})}},
              keep_float64=["mass", "evals", "evecs"])
     seconds = time.perf_counter() - t0
     logger.info("%s: %d eigenpairs, lambda_1=%.4g, lambda_K=%.4g (%.2fs)", attrs.get("shape"), k, evals[1], evals[-1], seconds)
@@ -166,18 +180,19 @@ def generate_synthetic_shape(out_dir: str | os.PathLike, index: int, *, n_vertic
 def preprocess_in_memory(mesh_path: str | os.PathLike, *, k: int, laplacian: str = "cotan", shot_radius: float = 0.05,
                          shot_bins: int = 11, wks_energies: int = 100, hks_times: int = 16) -> dict[str, np.ndarray]:
     """All preprocessing of one mesh file without writing files (for ``surfmnet match``).
+    ``laplacian``: a ``preprocess.laplacian`` choice (``auto``: see ``resolve_laplacian``).
 
     Returns verts, faces, mass, evals, evecs, shot, wks, hks as float64/int64 arrays.
     """
     from surfmnet.geometry.descriptors import hks, shot, vertex_normals, wks
-    from surfmnet.geometry.spectral import eigenbasis
+    from surfmnet.geometry.spectral import eigenbasis, resolve_laplacian
     from surfmnet.geometry.spectral import laplacian as build_laplacian
 
-    mesh = load_mesh(mesh_path, allow_nonmanifold=(laplacian == "robust"))
+    mesh = load_mesh(mesh_path, allow_nonmanifold=_accepts_nonmanifold(laplacian))
     verts, _, _ = normalise(mesh.verts, mesh.faces)
     if len(verts) <= k + 1:
         raise InputError(mesh_path, f"mesh has {len(verts)} vertices, too few for k={k} eigenpairs")
-    L, mass = build_laplacian(verts, mesh.faces, kind=laplacian)
+    L, mass = build_laplacian(verts, mesh.faces, kind=resolve_laplacian(laplacian, mesh.faces, mesh_path))
     evals, evecs = eigenbasis(L, mass, k)
     normals = vertex_normals(verts, mesh.faces)
     return {"verts": verts, "faces": mesh.faces, "mass": mass, "evals": evals, "evecs": evecs,
