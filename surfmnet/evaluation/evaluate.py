@@ -110,7 +110,8 @@ def fmap_21_from_descriptors(s1: EvalShape, s2: EvalShape, eps: float, k: int | 
     descriptors on all vertices, float64. It is the map p2p_12 is read from.
 
     ``k`` : basis size (default: every stored eigenfunction). ``model``: solve with its solver
-    (e.g. the Laplacian-regularised one); default plain least squares with ridge ``eps``."""
+    (regularised by its ``fmap_mask`` when ``fmap_lambda > 0``); default plain least squares with ridge
+    ``eps``."""
     t = lambda a: torch.as_tensor(a, dtype=torch.float64)[None]  # noqa: E731
     A_1 = project(t(s1.evecs[:, :k]), t(s1.mass), t(s1.learned))
     A_2 = project(t(s2.evecs[:, :k]), t(s2.mass), t(s2.learned))
