@@ -130,7 +130,7 @@ def test_diffusion_times_move_under_adam(creature):
         (student(x, ops) - target).square().sum().backward()
         optimiser.step()
     for block in student.blocks:
-        assert float(block.diffusion.time.max()) > 1e-3, block.diffusion.time
+        assert float(block.diffusion.time.detach().max()) > 1e-3, block.diffusion.time
 
 
 def test_clamped_times_survive_a_state_dict_round_trip(creature):
@@ -140,7 +140,7 @@ def test_clamped_times_survive_a_state_dict_round_trip(creature):
     with torch.no_grad():
         net.blocks[0].diffusion.time.copy_(torch.linspace(-0.1, 0.1, 8, dtype=torch.float64))
         out = net(x, ops)  # clamps the negative times to the floor
-    assert float(net.blocks[0].diffusion.time.min()) == LearnedTimeDiffusion.MIN_TIME
+    assert float(net.blocks[0].diffusion.time.detach().min()) == LearnedTimeDiffusion.MIN_TIME
     copy = _fresh_net(seed=1)
     copy.load_state_dict(net.state_dict())
     assert set(net.state_dict()) == set(copy.state_dict())
