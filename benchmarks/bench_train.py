@@ -2,6 +2,10 @@
 network, against this machine's own matrix-multiply FLOP/s for the same dtype, measured in the run.
 
     python benchmarks/bench_train.py [--preset cpu] [--steps 20] [--precision float32 bf16] [--compile]
+                                     [--keep-denormals]
+
+``--keep-denormals`` times the steps without the training's flush of denormal floats to zero
+(:func:`surfmnet.methods.training.flush_denormals`), to measure what the flush buys on this CPU.
 
 Uses FAUST_r-sized random inputs (V=5000, D=352, K of the preset): the timings do not depend on
 the values. FLOPs of the network: 2 linear layers per residual block, 2*N*D^2 each
@@ -18,7 +22,15 @@ import torch
 import yaml
 
 from surfmnet.methods.surfmnet import SURFMNet
-from surfmnet.methods.training import PRECISIONS, ShapeTensors, configs_from_workflow, sample_batch
+from surfmnet.methods.training import (
+    PRECISIONS,
+    ShapeTensors,
+    configs_from_workflow,
+    describe_device,
+    flush_denormals,
+    native_bf16,
+    sample_batch,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -50,8 +62,14 @@ def main() -> None:
     parser.add_argument("--precision", nargs="+", default=["float32", "bf16"], choices=sorted(PRECISIONS))
     parser.add_argument("--compile", action="store_true", help="also time torch.compile of the network")
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
+    parser.add_argument("--keep-denormals", action="store_true", help="do not flush denormals to zero")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    if not args.keep_denormals:
+        flush_denormals()
+    cpu = torch.device("cpu")
+    print(f"{describe_device(cpu)}; native bf16: {native_bf16(cpu)}; denormals "
+          f"{'kept' if args.keep_denormals else 'flushed to zero'}")
     config = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
     preset = dict(config["presets"][args.preset], name=args.preset)
     cfg, tcfg = configs_from_workflow(config["model"], preset, 0, "shot", "cpu")

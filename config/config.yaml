@@ -24,7 +24,7 @@ preprocess:
 
 train:
   preset: cpu               # a key of `presets` below
-  seed: 0
+  seeds: [0]                # one model per seed for every trained method; the README's tables use [0, 1, 2]
   descriptor: shot          # shot | wks | hks: input descriptors of the network
   # the supervised FMNet baseline trains with the dataset's preset, capped at this many seconds
   # (a SURFMNet training's budget: its steps cost more, see the README's baselines)
@@ -38,10 +38,10 @@ presets:
   # terms, raw eigenvalues, E4 on V/n-rescaled operators, ELU, random initialisation)
   paper: {batch_size: 10, n_steps: 10000, lr: 1.0e-3, n_samples: 1500, checkpoint_every: 500}
   # cpu: the training study's best variant (balanced loss, identity start, 3 ReLU + batch-norm blocks,
-  # the network under bf16 autocast)
+  # the network under bf16 autocast where the CPU has native bf16, else float32)
   cpu: &cpu {batch_size: 4, n_steps: 8000, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 500,
           enabled: [true, true, true, false], e3_evals: normalised, weights: [1.0e+3, 1.0e+3, 1.0e+3, 1.0e+5],
-          zero_init: true, activation: relu_bn, n_blocks: 3, precision: bf16}
+          zero_init: true, activation: relu_bn, n_blocks: 3, precision: auto}
   # cpu_paper: the cpu schedule with the paper's reading of the loss (the `model` section); the base of
   # the training study's variants
   cpu_paper: {batch_size: 4, n_steps: 1000, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 100}
@@ -77,7 +77,7 @@ evaluate:
   methods: [surfmnet_sub, surfmnet_sub_icp, surfmnet_all, surfmnet_all_icp]
   icp_iters: 10
   icp_samples: 1000        # target vertices each ICP iteration fits on (null: all, as pyFM)
-  precision: bf16          # the feature network at test time: float32 | bf16 (autocast)
+  precision: auto          # the feature network at test time: auto | float32 | bf16 (autocast)
   zoomout: {k_final: 120, step: 5}   # ZoomOut (`<method>_zo`) from the model's K up to k_final
   fmap_basic_iters: 50               # L-BFGS iterations of Fmap Basic / Fmap Ours Opt
   # basis size of Fmap Basic / Fmap Ours Opt (null: the training preset's K). They train nothing, so
@@ -134,21 +134,23 @@ datasets:
     preprocess: {shot: {radius: 0.12}}
     preset: quick             # the default main job: a few minutes on a laptop
     ground_truth: vts
-    split: {train: [0, 8], test: [8, 12]}
+    split: {train: [0, 6], val: [6, 8], test: [8, 12]}
+  # the published splits (train 0-79, test 80-99) with the last 10 training shapes held out for
+  # validation: the studies select on their pairs; the final `sub` models train on train + val
   faust:
     ground_truth: identity
-    split: {train: [0, 80], test: [80, 100]}
+    split: {train: [0, 70], val: [70, 80], test: [80, 100]}
   faust_remeshed:
     ground_truth: vts
-    split: {train: [0, 80], test: [80, 100]}
+    split: {train: [0, 70], val: [70, 80], test: [80, 100]}
   faust_5k:                 # FAUST remeshed here, independently per shape, carrying ground truth
     path: data/faust
     ground_truth: identity
     remesh: {target_vertices: 5000}
-    split: {train: [0, 80], test: [80, 100]}
-  scape_remeshed:
+    split: {train: [0, 70], val: [70, 80], test: [80, 100]}
+  scape_remeshed:                # mesh000-mesh050 train (the last 10 held out for validation), mesh052-mesh071 test
     ground_truth: vts
-    split: {train: [0, 51], test: [51, 72]}
+    split: {train: [0, 41], val: [41, 51], test: [51, 71]}
   # FAUST test shapes meshed three other ways (ground truth carried), matched by the networks trained on
   # faust_remeshed: results/studies/faust_remeshed/remeshing.md
   faust_iso12k:
@@ -169,9 +171,15 @@ datasets:
     models_from: faust_remeshed
     remesh: {target_vertices: 10000, style: anisotropic}
     split: {test: [80, 86]}
-  # cross-dataset setting: train on FAUST_r (sub = its train split, all = every shape), test on SCAPE_r
+  # cross-dataset settings (F_r -> S_r, S_r -> F_r): train on one dataset's shapes (sub = its train
+  # and val splits, all = every shape), test on the other's test pairs
   scape_from_faust:
     path: data/scape_remeshed
     train_from: faust_remeshed
     ground_truth: vts
-    split: {train: [0, 51], test: [51, 72]}
+    split: {train: [0, 51], test: [51, 71]}
+  faust_from_scape:
+    path: data/faust_remeshed
+    train_from: scape_remeshed
+    ground_truth: vts
+    split: {train: [0, 80], test: [80, 100]}

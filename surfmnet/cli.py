@@ -106,8 +106,9 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--icp", type=int, default=0, metavar="N", help="refine with N iterations of spectral ICP")
     m.add_argument("--icp-samples", type=int, default=1000, metavar="N",
                    help="vertices each ICP iteration fits its map on (0: all; the workflow's default is 1000)")
-    m.add_argument("--precision", default="bf16", choices=["float32", "bf16"],
-                   help="the feature network's precision (bf16: autocast, as the workflow's default)")
+    m.add_argument("--precision", default="auto", choices=["auto", "float32", "bf16"],
+                   help="the feature network's precision (bf16: autocast; auto, the workflow's default: bf16 "
+                        "where the CPU or GPU computes it natively, else float32)")
     m.add_argument("--laplacian", default="auto", choices=["cotan", "robust", "auto"],
                    help="auto (default): cotan where a mesh is manifold, the robust Laplacian where not (with a "
                         "warning), robust throughout for a model trained on it; cotan refuses non-manifold meshes")

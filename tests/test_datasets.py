@@ -50,3 +50,22 @@ def test_models_from_and_remesh_style_and_ordered_pairs(tmp_path):
     config["datasets"]["blobs_graded"]["models_from"] = "nowhere"
     with pytest.raises(ValueError, match="models_from 'nowhere'"):
         resolve_datasets(config, root=tmp_path)
+
+
+def test_validation_split_is_held_out_from_selection_and_joins_the_final_sub_training(tmp_path):
+    entry = {"generator": {"n_shapes": 10}, "ground_truth": "vts",
+             "split": {"train": [0, 5], "val": [5, 7], "test": [7, 10]}}
+    ds = resolve_dataset("syn", entry, tmp_path)
+    assert ds.val == ["shape_005", "shape_006"] and ds.val_pairs() == [("shape_005", "shape_006")]
+    assert ds.shapes_for("sub") == [f"shape_{i:03d}" for i in range(7)]  # train + val, in name order
+    assert ds.train == [f"shape_{i:03d}" for i in range(5)]  # what the studies train on
+    assert not set(ds.val) & set(ds.test)
+    assert resolve_dataset("syn", {**entry, "split": {"train": [0, 7], "test": [7, 10]}}, tmp_path).val == []
+
+
+@pytest.mark.parametrize("split", [{"train": [0, 6], "val": [5, 7], "test": [7, 10]},
+                                   {"train": [0, 5], "val": [5, 8], "test": [7, 10]},
+                                   {"train": [0, 8], "test": [7, 10]}])
+def test_overlapping_split_ranges_are_an_error_naming_both(tmp_path, split):
+    with pytest.raises(ValueError, match="overlap"):
+        resolve_dataset("syn", {"generator": {"n_shapes": 10}, "split": split}, tmp_path)

@@ -34,3 +34,18 @@ def test_paper_table_lists_every_published_row():
     assert "| FMNet + ICP | 47.53 / 237.30 / 1348.60 | implemented, not in `evaluate.methods` of this run |" in table
     assert "| (no published row) | – | surfmnet_sub_zo |" in table
 
+
+
+def test_seed_statistics_are_the_mean_and_spread_over_seeds():
+    from surfmnet.evaluation.report import by_method_and_seed, seed_statistics
+
+    per_seed = {0: {"mean": 0.05, "p95": 0.2, "max": 1.0}, 1: {"mean": 0.03, "p95": 0.1, "max": 0.9},
+                2: {"mean": 0.04, "p95": 0.15, "max": 1.1}}
+    stats = seed_statistics(per_seed)
+    assert stats["n_seeds"] == 3 and np.isclose(stats["mean"], 0.04) and np.isclose(stats["mean_std"], 0.01)
+    assert np.isclose(stats["max"], 1.0) and np.isclose(stats["p95_std"], 0.05)
+    assert seed_statistics({0: per_seed[0]})["mean_std"] == 0.0
+    table = build_table("faust_remeshed", {"surfmnet_sub": stats}, paper_results())
+    assert "| surfmnet_sub | 40.00 ± 10.00 |" in table and "3 seeds" in table
+    keyed = by_method_and_seed([("a", 0), ("a", 1), ("b", 0)], ["x", "y", "z"])
+    assert keyed == {"a": {0: "x", 1: "y"}, "b": {0: "z"}}

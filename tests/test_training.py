@@ -139,3 +139,34 @@ def test_random_rotations_are_rotations_and_xyz_is_centred(dataset):
     data, _ = read_cache(caches["shape_000"], names=["xyz", "mass"])
     centroid = (data["mass"][:, None] * data["xyz"]).sum(axis=0) / data["mass"].sum()
     assert np.abs(centroid).max() < 1e-5 and data["xyz"].shape[1] == 3
+
+
+def test_auto_precision_is_bf16_only_where_the_hardware_has_it():
+    from surfmnet.methods.training import native_bf16, resolve_precision
+
+    cpu = torch.device("cpu")
+    assert native_bf16(cpu, cpuinfo="flags\t: fpu sse avx2 fma") is False
+    assert native_bf16(cpu, cpuinfo="flags\t: fpu avx512f avx512_bf16 avx512_vnni") is True
+    assert native_bf16(cpu, cpuinfo="flags\t: fpu amx_bf16 amx_tile") is True
+    assert resolve_precision("float32", cpu) == "float32" and resolve_precision("bf16", cpu) == "bf16"
+    assert resolve_precision("auto", cpu) == ("bf16" if native_bf16(cpu) else "float32")
+    with pytest.raises(ValueError, match="precision"):
+        resolve_precision("fp8", cpu)
+
+
+def test_training_flushes_denormals_and_records_the_resolved_precision(dataset, tmp_path, monkeypatch):
+    import surfmnet.methods.training as training
+
+    root, caches, geodesics = dataset
+    tiny = torch.tensor([1e-40], dtype=torch.float32)
+    torch.set_flush_denormal(False)
+    assert float(tiny * 1.0) != 0.0  # denormals survive before training
+    monkeypatch.setattr(training, "native_bf16", lambda device, cpuinfo=None: False)
+    try:
+        info = train([caches[f"shape_{i:03d}"] for i in range(3)], tmp_path / "m.pt", tmp_path / "log.csv",
+                     SurfmnetConfig(**MODEL), quick_config(n_steps=2, precision="auto"), progress=False)
+        assert float(tiny * 1.0) == 0.0  # flushed to zero from the training on
+    finally:
+        torch.set_flush_denormal(False)
+    assert info["precision"] == "float32"  # auto without native bf16
+    assert load_model(tmp_path / "m.pt")[1]["extra"]["precision"] == "float32"

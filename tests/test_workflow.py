@@ -111,7 +111,9 @@ def test_unregistered_dataset_folder_gets_defaults(tmp_path):
 
 @pytest.mark.slow
 def test_preprocessing_then_full_run_on_synthetic_data(tmp_path):
-    project = make_project(tmp_path, with_package=True)
+    config = small_config()
+    config["train"]["seeds"] = [0, 1]
+    project = make_project(tmp_path, config, with_package=True)
     snakemake(project, "results/cache/synthetic.done")
     caches = sorted((project / "results" / "cache" / "synthetic").glob("*.h5"))
     assert len(caches) == 5
@@ -156,13 +158,23 @@ def test_preprocessing_then_full_run_on_synthetic_data(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["dataset"] == "synthetic" and summary["device"] == "cpu"
     assert set(summary["methods"]) == set(small_config()["evaluate"]["methods"])
-    for stats in summary["methods"].values():
+    for method, stats in summary["methods"].items():
         assert stats["n_pairs"] == 1 and 0 <= stats["mean"] <= stats["p95"] <= stats["max"]
+        # one model per seed for the methods that train; the statistics are means over the seeds
+        seeds = [0] if method == "fmap_basic" else [0, 1]
+        assert sorted(int(k) for k in stats["seeds"]) == seeds and stats["n_seeds"] == len(seeds)
+        per_seed = [stats["seeds"][str(k)]["mean"] for k in seeds]
+        assert np.isclose(stats["mean"], np.mean(per_seed))
+        assert np.isclose(stats["mean_std"], np.std(per_seed, ddof=1) if len(seeds) > 1 else 0.0)
+    assert (project / "results" / "models" / "synthetic" / "seed1" / "surfmnet_all.pt").is_file()
+    rows = (out / "errors.csv").read_text().splitlines()
+    assert rows[0].startswith("method,seed,") and any(r.startswith("surfmnet_sub,1,") for r in rows)
+    assert "±" in (out / "table.md").read_text()
     for name in ("errors.csv", "curves.csv", "curves.png", "table.md", "runtime.md", "training_surfmnet_sub.png",
                  "training_diffusion_sub.png"):
         assert (out / name).is_file(), name
     # the training log carries each weighted term and, every `grad_norm_every` steps, its gradient norm
-    log = (project / "results" / "models" / "synthetic" / "surfmnet_sub.csv").read_text().splitlines()
+    log = (project / "results" / "models" / "synthetic" / "seed0" / "surfmnet_sub.csv").read_text().splitlines()
     assert log[0].startswith("step,seconds,total,E1,E2,E3,E4,E1_weighted") and "grad_E4" in log[0]
     assert log[1].split(",")[-1] != ""  # step 1 has its gradient norms
     # the result folder links the maps, it does not copy them
@@ -237,6 +249,9 @@ def test_interrupted_run_resumes_without_redoing_finished_jobs(tmp_path, sig):
 @pytest.mark.slow
 def test_studies_run_on_synthetic_data(tmp_path):
     config = small_config()
+    # the studies train on `train` alone and select on validation pairs
+    config["datasets"]["synthetic"]["generator"]["n_shapes"] = 7
+    config["datasets"]["synthetic"]["split"] = {"train": [0, 3], "val": [3, 5], "test": [5, 7]}
     config["studies"] = {"n_pairs": None, "preset": None, "k_values": [10, 20], "correlation": {"snapshot_every": 5},
                          "texture": {"n_pairs": 1, "methods": ["surfmnet_sub", "surfmnet_all_zo"]}}
     config["studies"]["training"] = {"seconds": 3, "n_pairs": 1, "snapshots": 2, "preset": None,
@@ -249,7 +264,7 @@ def test_studies_run_on_synthetic_data(tmp_path):
     snakemake(project, *targets)
     ablation = (studies / "ablation.md").read_text()
     assert ablation.count("\n| E") == 9 and "| E1+E2+E3+E4 |" in ablation and "0.044" in ablation
-    assert "Schedule: preset `smoke`: 15 steps x 2 pairs x 300 vertices, K = 30, 1 test pairs." in ablation
+    assert "Schedule: preset `smoke`: 15 steps x 2 pairs x 300 vertices, K = 30, 1 validation pairs." in ablation
     assert "rank correlation of our ordering with the paper's" in ablation and (studies / "ablation.png").exists()
     assert "| Mean at step 7 |" in ablation and "ordering at step 7 with the final one:" in ablation
     assert (studies / "k_sensitivity.csv").read_text().splitlines()[0] == "k,mean,p95,max"
@@ -263,11 +278,58 @@ def test_studies_run_on_synthetic_data(tmp_path):
     assert curve and all(0 <= p["mean"] < 1 for p in curve)  # snapshots by time: how many depends on load
     assert curve[-1]["step"] == 15 or curve[-1]["seconds"] >= 3  # the schedule or the budget ended it
     pictures = list((studies / "texture").glob("*.png"))
-    assert [p.name for p in pictures] == ["shape_003__shape_004.png"]
+    assert [p.name for p in pictures] == ["shape_005__shape_006.png"]  # texture pictures show test pairs
+
     # the captioned report of the studies (the command the README gives)
     snakemake(project, "--report", "report.html", *targets)
     html = (project / "report.html").read_text(errors="replace")
     assert "ablation.png" in html and "k_sensitivity.png" in html and "correlation.png" in html
+
+
+def planned_inputs(proc_stdout: str) -> dict[str, list[str]]:
+    """Every input file of the planned jobs of each rule, from a dry run's output."""
+    out, rule = {}, None
+    for line in proc_stdout.splitlines():
+        if line.startswith(("rule ", "localrule ")):
+            rule = line.split()[1].rstrip(":")
+        elif line.strip().startswith("input:") and rule:
+            out.setdefault(rule, []).extend(f.strip() for f in line.split(":", 1)[1].split(","))
+    return out
+
+
+def test_studies_select_on_validation_pairs_and_never_read_a_test_shape(tmp_path):
+    config = small_config()
+    config["datasets"]["synthetic"]["generator"]["n_shapes"] = 7
+    config["datasets"]["synthetic"]["split"] = {"train": [0, 3], "val": [3, 5], "test": [5, 7]}
+    config["studies"]["k_values"] = [10, 20]
+    project = make_project(tmp_path, config)
+    targets = [f"results/studies/synthetic/{t}" for t in ("ablation.md", "k_sensitivity.png", "correlation.png",
+                                                          "training.md")]
+    inputs = planned_inputs(snakemake(project, "-n", *targets).stdout)
+    study_rules = {"train_variant", "evaluate_variant", "evaluate_snapshots", "correlation_study"}
+    assert study_rules <= set(inputs)
+    for rule in study_rules:
+        files = inputs[rule]
+        assert not [f for f in files if "shape_005" in f or "shape_006" in f], rule  # test shapes
+    assert any("geodesics/synthetic/shape_003.h5" in f for f in inputs["evaluate_variant"])  # a validation shape
+    # the variants train on `train` alone; the final `sub` model on train + val
+    assert not [f for f in inputs["train_variant"] if "shape_003" in f or "shape_004" in f]
+    final = planned_inputs(snakemake(project, "-n", "results/models/synthetic/seed0/surfmnet_sub.pt").stdout)
+    assert sum("cache/synthetic/shape_00" in f for f in final["train"]) == 5
+
+
+def test_studies_without_a_validation_split_name_the_key(tmp_path):
+    project = make_project(tmp_path)  # small_config: train and test only
+    proc = snakemake(project, "-n", "results/studies/synthetic/ablation.md", check=False)
+    assert proc.returncode != 0 and "datasets.synthetic.split.val" in proc.stdout + proc.stderr
+
+
+def test_overlapping_split_ranges_are_rejected(tmp_path):
+    config = small_config()
+    config["datasets"]["synthetic"]["split"] = {"train": [0, 3], "val": [2, 4], "test": [4, 5]}
+    project = make_project(tmp_path, config)
+    proc = snakemake(project, "-n", check=False)
+    assert proc.returncode != 0 and "overlap" in proc.stdout + proc.stderr and "'synthetic'" in proc.stdout + proc.stderr
 
 
 def test_cross_dataset_setting_trains_on_the_other_dataset(tmp_path):
@@ -279,7 +341,7 @@ def test_cross_dataset_setting_trains_on_the_other_dataset(tmp_path):
     (project / "data" / "mine" / "off").mkdir(parents=True)
     for i in range(3):
         trimesh.creation.icosphere(2).export(project / "data" / "mine" / "off" / f"blob{i}.off")
-    out = snakemake(project, "-n", "results/models/cross/surfmnet_sub.pt").stdout
+    out = snakemake(project, "-n", "results/models/cross/seed0/surfmnet_sub.pt").stdout
     assert "results/cache/synthetic/shape_000.h5" in out and "results/cache/cross/blob0.h5" not in out
 
 

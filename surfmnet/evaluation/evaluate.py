@@ -29,7 +29,15 @@ from surfmnet.fmap.layer import project, solve_fmap
 from surfmnet.fmap.refine import icp_refine, zoomout
 from surfmnet.methods.fmap_basic import fmap_basic
 from surfmnet.methods.names import parse_method
-from surfmnet.methods.training import PRECISIONS, describe_device, load_model, pick_device, shape_operators
+from surfmnet.methods.training import (
+    PRECISIONS,
+    describe_device,
+    flush_denormals,
+    load_model,
+    pick_device,
+    resolve_precision,
+    shape_operators,
+)
 from surfmnet.networks.diffusionnet import ShapeOperators
 
 logger = logging.getLogger(__name__)
@@ -95,11 +103,12 @@ def learned_descriptors(model: torch.nn.Module, feats: np.ndarray, device: torch
 
 
 def set_inference_precision(model: torch.nn.Module, precision: str) -> None:
-    """Run a model's ResMLP feature network under ``precision`` (``float32`` or ``bf16`` autocast)
-    at test time. The diffusion backbone stays float32: its spectral and sparse gradient products
+    """Run a model's ResMLP feature network under ``precision`` (``float32``, ``bf16`` autocast, or
+    ``auto``: :func:`surfmnet.methods.training.resolve_precision` on the model's device) at test
+    time. The diffusion backbone stays float32: its spectral and sparse gradient products
     are not GEMM-bound, and bf16 would round the eigenbasis projections."""
-    if precision not in PRECISIONS:
-        raise ValueError(f"precision must be one of {sorted(PRECISIONS)}, got {precision!r}")
+    device = next(model.parameters()).device
+    precision = resolve_precision(precision, device)
     model.autocast_dtype = PRECISIONS[precision] if model.config.backbone == "resmlp" else None
 
 
@@ -168,8 +177,9 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
     fmap_basic_iters : L-BFGS iterations of the Fmap Basic optimisation (``fmap_*``)
     nn_precision : ``float64`` (exact nearest neighbours) or ``float32`` (about twice as fast; see
         :func:`surfmnet.fmap.convert.knn_query`) for the point maps and ICP
-    precision : ``float32``, or ``bf16``: the ResMLP feature network under bfloat16 autocast
-        (:func:`set_inference_precision`; the maps are solved in float64 either way)
+    precision : ``float32``, ``bf16`` (the ResMLP feature network under bfloat16 autocast) or
+        ``auto`` (bf16 where the device has it natively; :func:`set_inference_precision`; the maps
+        are solved in float64 either way)
     descriptor : input descriptor of ``fmap_basic``; a trained model uses its checkpoint's
     operator_paths : per test shape, its operators file (models with the diffusion backbone)
 
@@ -184,6 +194,7 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
     out_dir = Path(out_dir)
     (out_dir / "maps").mkdir(parents=True, exist_ok=True)
     dev = pick_device(device)
+    flush_denormals()
     state: dict[str, Any] = {}
     model = None
     if spec["model"] is not None:

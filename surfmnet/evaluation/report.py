@@ -69,6 +69,21 @@ def _fmt(x: float | None, scale: float = 1e3) -> str:
     return "–" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{x * scale:.2f}"
 
 
+def _fmt_seeds(stats: Mapping[str, Any], key: str) -> str:
+    """``mean ± std`` over seeds (x 1e3) where a statistic comes from more than one seed."""
+    if stats.get("n_seeds", 1) > 1 and stats.get(f"{key}_std") is not None:
+        return f"{_fmt(stats[key])} ± {_fmt(stats[f'{key}_std'])}"
+    return _fmt(stats[key])
+
+
+def _seeds_note(summary: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    counts = sorted({int(st.get("n_seeds", 1)) for st in summary.values()})
+    if counts and counts[-1] > 1:
+        return ["", f"Trained methods: mean ± standard deviation over {counts[-1]} seeds of each seed's statistic "
+                    "(methods that train nothing: one run)."]
+    return []
+
+
 def build_table(dataset: str, summary: Mapping[str, Mapping[str, float]], paper: Mapping[str, Any]) -> str:
     """Markdown table, x 1e-3, ours beside the paper's row for the same method and dataset."""
     column = paper["datasets"].get(dataset)
@@ -77,6 +92,7 @@ def build_table(dataset: str, summary: Mapping[str, Mapping[str, float]], paper:
         lines.append(f"Published numbers: {column} column of the paper's supplementary table.")
     else:
         lines.append("The paper has no published numbers for this dataset.")
+    lines += _seeds_note(summary)
     lines += ["", "| Method | Mean | 95th pct | Max | Paper mean | Paper 95th | Paper max | Ours vs paper (mean) |",
               "|---|---:|---:|---:|---:|---:|---:|---|"]
     for method, stats in summary.items():
@@ -87,8 +103,8 @@ def build_table(dataset: str, summary: Mapping[str, Mapping[str, float]], paper:
             pub_cells = [f"{v:.2f}" for v in pub]
         else:
             verdict, pub_cells = "no published row", ["–"] * 3
-        lines.append(f"| {method} | {_fmt(stats['mean'])} | {_fmt(stats['p95'])} | {_fmt(stats['max'])} | "
-                     f"{' | '.join(pub_cells)} | {verdict} |")
+        lines.append(f"| {method} | {_fmt_seeds(stats, 'mean')} | {_fmt_seeds(stats, 'p95')} | "
+                     f"{_fmt_seeds(stats, 'max')} | {' | '.join(pub_cells)} | {verdict} |")
     return "\n".join(lines) + "\n"
 
 
@@ -106,7 +122,7 @@ def build_paper_table(dataset: str, summary: Mapping[str, Mapping[str, float]], 
     for method in summary:
         ours_by_key.setdefault(paper_key(method), []).append(method)
     lines = [f"# `{dataset}` against the paper ({column}), x 10^-3", "",
-             f"Source: {paper['source']}", "",
+             f"Source: {paper['source']}", *_seeds_note(summary), "",
              "| Paper method | Paper mean / 95th / max | Our method | Our mean / 95th / max | Verdict |",
              "|---|---|---|---|---|"]
     for key, entry in paper["methods"].items():
@@ -123,12 +139,13 @@ def build_paper_table(dataset: str, summary: Mapping[str, Mapping[str, float]], 
             st = summary[method]
             ratio = st["mean"] * 1e3 / pub[0]
             verdict = "matches or beats the paper" if ratio <= 1.0 else f"short of the paper: {ratio:.1f}x its mean error"
-            lines.append(f"| {entry['label']} | {pub_cell} | {method} | {_fmt(st['mean'])} / {_fmt(st['p95'])} / "
+            lines.append(f"| {entry['label']} | {pub_cell} | {method} | {_fmt_seeds(st, 'mean')} / {_fmt(st['p95'])} / "
                          f"{_fmt(st['max'])} | {verdict} |")
     extra = [m for m in summary if paper_key(m) not in paper["methods"] or column not in paper["methods"][paper_key(m)]]
     for method in extra:
         st = summary[method]
-        lines.append(f"| (no published row) | – | {method} | {_fmt(st['mean'])} / {_fmt(st['p95'])} / {_fmt(st['max'])} | – |")
+        lines.append(f"| (no published row) | – | {method} | {_fmt_seeds(st, 'mean')} / {_fmt(st['p95'])} / "
+                     f"{_fmt(st['max'])} | – |")
     return "\n".join(lines) + "\n"
 
 
@@ -212,21 +229,53 @@ def plot_training_balance(path: str | os.PathLike, log_csv: str | os.PathLike, t
     return True
 
 
-def build_report(dataset: str, out_dir: str | os.PathLike, eval_dirs: Mapping[str, str | os.PathLike],
+def by_method_and_seed(keys: Sequence[Sequence[Any]], paths: Sequence[str | os.PathLike]) -> dict[str, dict[int, Any]]:
+    """``[(method, seed), ...]`` and one path each -> ``{method: {seed: path}}`` (the workflow's lists)."""
+    if len(keys) != len(paths):
+        raise ValueError(f"{len(keys)} (method, seed) keys for {len(paths)} paths")
+    out: dict[str, dict[int, Any]] = {}
+    for (method, seed), path in zip(keys, paths):
+        out.setdefault(str(method), {})[int(seed)] = path
+    return out
+
+
+def seed_statistics(per_seed: Mapping[int, Mapping[str, float]]) -> dict[str, Any]:
+    """Mean over seeds of each statistic (mean / p95 / max error of one seed's maps), and the
+    standard deviation over seeds (ddof = 1; 0 for one seed) as ``mean_std``, ``p95_std``, ``max_std``."""
+    out: dict[str, Any] = {"n_seeds": len(per_seed), "seeds": {int(k): dict(v) for k, v in per_seed.items()}}
+    for key in ("mean", "p95", "max"):
+        values = np.array([st[key] for st in per_seed.values()], dtype=np.float64)
+        out[key] = float(values.mean())
+        out[f"{key}_std"] = float(values.std(ddof=1)) if len(values) > 1 else 0.0
+    return out
+
+
+def _read_eval(folder: Path) -> tuple[dict[str, Any], list[dict[str, str]], np.ndarray]:
+    timing = json.loads((folder / "timing.json").read_text())
+    with open(folder / "pairs.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    return timing, rows, np.load(folder / "errors.npz")["errors"]
+
+
+def build_report(dataset: str, out_dir: str | os.PathLike, eval_dirs: Mapping[str, Mapping[int, str | os.PathLike]],
                  preprocess_benchmarks: Sequence[str | os.PathLike], geodesic_benchmarks: Sequence[str | os.PathLike],
-                 train_benchmarks: Mapping[str, str | os.PathLike], curve_max: float = 0.25,
-                 train_logs: Mapping[str, str | os.PathLike] | None = None) -> dict[str, Any]:
+                 train_benchmarks: Mapping[str, Mapping[int, str | os.PathLike]], curve_max: float = 0.25,
+                 train_logs: Mapping[str, Mapping[int, str | os.PathLike]] | None = None) -> dict[str, Any]:
     """Assemble ``out_dir`` from the evaluation folders and benchmark files.
 
     Parameters
     ----------
-    eval_dirs : method -> folder written by :func:`surfmnet.evaluation.evaluate.evaluate_method`
+    eval_dirs : method -> seed -> folder written by :func:`surfmnet.evaluation.evaluate.evaluate_method`
+        (one seed for methods that train nothing). Each method's mean / p95 / max is the mean over
+        its seeds of that seed's statistic, with the standard deviation over seeds beside it
+        (:func:`seed_statistics`); the curves pool the errors of every seed.
     preprocess_benchmarks : benchmark TSVs of the per-shape preprocessing rules,
         ``<rule>/<shape>.tsv``: the pre-processing time per shape is the mean over shapes of the
         sum over that shape's rules
-    train_benchmarks : model ("surfmnet_sub", "surfmnet_all", "fmnet") -> benchmark TSV of its training rule
-    train_logs : model -> its training log; each SURFMNet model gets ``training_<model>.png``
-        (:func:`plot_training_balance`)
+    train_benchmarks : model ("surfmnet_sub", "surfmnet_all", "fmnet") -> seed -> benchmark TSV of its
+        training rule; the runtime table shows the mean over seeds
+    train_logs : model -> seed -> its training log; each SURFMNet model gets ``training_<model>.png``
+        from its first seed (:func:`plot_training_balance`)
     """
     out_dir = Path(out_dir)
     with atomic_path(out_dir) as tmp:
@@ -237,32 +286,38 @@ def build_report(dataset: str, out_dir: str | os.PathLike, eval_dirs: Mapping[st
         summary: dict[str, Any] = {"dataset": dataset, "device": None, "methods": {}, "units": "sqrt(area)"}
         error_rows, curves, runtime_rows = [], {}, {}
         pre = preprocess_seconds_per_shape(preprocess_benchmarks)
-        for method, folder in eval_dirs.items():
-            folder = Path(folder)
-            timing = json.loads((folder / "timing.json").read_text())
-            summary["device"] = timing["device"]
-            summary["device_name"] = timing.get("device_name", timing["device"])
-            summary.setdefault("warnings", [])
-            summary["warnings"] += [w for w in timing.get("warnings", []) if w not in summary["warnings"]]
-            # a link, not a copy: the maps stay in their evaluation folder
-            (tmp / "maps").mkdir(exist_ok=True)
-            os.symlink(os.path.relpath(Path(os.path.abspath(folder)) / "maps", Path(os.path.abspath(out_dir)) / "maps"),
-                       tmp / "maps" / method)
-            with open(folder / "pairs.csv") as fh:
-                for row in csv.DictReader(fh):
-                    error_rows.append({"method": method, **row})
-            errs = np.load(folder / "errors.npz")
+        for method, by_seed in eval_dirs.items():
             spec = parse_method(method)
-            train_s = read_benchmark_seconds([train_benchmarks[spec["model"]]])[0] if spec["model"] in train_benchmarks else None
-            post = timing["post_seconds_per_pair"] if spec["refine"] else None
-            test = timing["test_seconds_per_pair"]
+            per_seed, pooled, tests, posts, n_evaluated = {}, [], [], [], 0
+            for seed, folder in sorted(by_seed.items()):
+                folder = Path(folder)
+                timing, rows, errs = _read_eval(folder)
+                summary["device"] = timing["device"]
+                summary["device_name"] = timing.get("device_name", timing["device"])
+                summary.setdefault("warnings", [])
+                summary["warnings"] += [w for w in timing.get("warnings", []) if w not in summary["warnings"]]
+                if not (tmp / "maps" / method).exists():
+                    # a link to the first seed's maps, not a copy: the maps stay in their evaluation folder
+                    (tmp / "maps").mkdir(exist_ok=True)
+                    os.symlink(os.path.relpath(Path(os.path.abspath(folder)) / "maps",
+                                               Path(os.path.abspath(out_dir)) / "maps"), tmp / "maps" / method)
+                error_rows += [{"method": method, "seed": seed, **row} for row in rows]
+                tests.append(timing["test_seconds_per_pair"])
+                posts.append(timing["post_seconds_per_pair"])
+                if len(errs):
+                    per_seed[seed] = summarise_errors(errs)
+                    pooled.append(errs)
+                    n_evaluated = int(timing["n_evaluated"])
+            seeds_trained = train_benchmarks.get(spec["model"], {}) if spec["model"] else {}
+            train_s = float(np.mean(read_benchmark_seconds(list(seeds_trained.values())))) if seeds_trained else None
+            post = float(np.mean(posts)) if spec["refine"] else None
+            test = float(np.mean(tests))
             runtime_rows[method] = {"pre-processing": pre, "training": train_s, "testing": test,
                                     "post-processing": post,
                                     "total": sum(v for v in (pre, train_s, test, post) if v is not None)}
-            if len(errs["errors"]):
-                stats = summarise_errors(errs["errors"])
-                summary["methods"][method] = {**stats, "n_pairs": int(timing["n_evaluated"])}
-                curves[method] = error_curve(errs["errors"], thresholds)
+            if per_seed:
+                summary["methods"][method] = {**seed_statistics(per_seed), "n_pairs": n_evaluated}
+                curves[method] = error_curve(np.concatenate(pooled), thresholds)
             else:
                 summary["methods"][method] = {"mean": None, "p95": None, "max": None, "n_pairs": 0,
                                               "note": "no ground truth: maps written, evaluation skipped"}
@@ -279,7 +334,7 @@ def build_report(dataset: str, out_dir: str | os.PathLike, eval_dirs: Mapping[st
 
         with open(tmp / "summary.json", "w") as fh:
             json.dump(summary, fh, indent=2)
-        fields = ["method", "source", "target", "mean", "p95", "max", "seconds_test", "seconds_post"]
+        fields = ["method", "seed", "source", "target", "mean", "p95", "max", "seconds_test", "seconds_post"]
         with open(tmp / "errors.csv", "w", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=fields)
             writer.writeheader()
@@ -291,8 +346,11 @@ def build_report(dataset: str, out_dir: str | os.PathLike, eval_dirs: Mapping[st
                 writer.writerow([f"{th:.4f}", *(f"{c[i]:.5f}" for c in curves.values())])
         if curves:
             plot_curves(tmp / "curves.png", thresholds, curves, f"{dataset}: correspondence accuracy")
-        for model, log_csv in (train_logs or {}).items():
-            plot_training_balance(tmp / f"training_{model}.png", log_csv, f"{dataset}: {model}, loss balance")
+        for model, by_seed in (train_logs or {}).items():
+            if by_seed:
+                seed, log_csv = min(by_seed.items())
+                plot_training_balance(tmp / f"training_{model}.png", log_csv,
+                                      f"{dataset}: {model} (seed {seed}), loss balance")
         (tmp / "table.md").write_text(build_table(dataset, evaluated, paper))
         (tmp / "paper_table.md").write_text(build_paper_table(dataset, evaluated, paper))
         (tmp / "runtime.md").write_text(build_runtime(dataset, summary.get("device_name") or "?", runtime_rows, paper))

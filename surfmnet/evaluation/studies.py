@@ -65,7 +65,7 @@ def describe_schedule(preset: Mapping[str, Any], k_eig: int | None = None, n_pai
     if k_eig is not None:
         parts.append(f"K = {k_eig}")
     if n_pairs is not None:
-        parts.append(f"{n_pairs} test pairs")
+        parts.append(f"{n_pairs} validation pairs")
     return ", ".join(parts)
 
 
@@ -237,11 +237,11 @@ def _pair_errors(eval_dir: str | os.PathLike) -> dict[tuple[str, str], float]:
 def correlation_report(out_png: str | os.PathLike, out_json: str | os.PathLike, train_log: str | os.PathLike,
                        snapshot_evals: Mapping[int, str | os.PathLike], dataset: str, window: int = 20,
                        pair_loss: Mapping[tuple[str, str], float] | None = None) -> dict[str, Any]:
-    """Unsupervised loss against true geodesic error: over training, and (optionally) over test pairs.
+    """Unsupervised loss against true geodesic error: over training, and (optionally) over validation pairs.
 
     Over training: the training log's loss (mean over the ``window`` steps before each snapshot)
     against the true mean geodesic error of that snapshot. Over pairs (``pair_loss``, the final
-    model's loss per test pair, see :func:`pair_losses`): against each pair's mean error in the
+    model's loss per validation pair, see :func:`pair_losses`): against each pair's mean error in the
     last snapshot's evaluation. Scatter plots and Pearson (log loss) / Spearman coefficients.
     """
     from scipy.stats import pearsonr, spearmanr
@@ -286,7 +286,7 @@ def correlation_report(out_png: str | os.PathLike, out_json: str | os.PathLike, 
     if per_pair:
         ax2 = axes[0, 1]
         ax2.scatter(np.log10(per_pair["loss"]), per_pair["geodesic_error"], s=12, alpha=0.7)
-        ax2.set_title(f"over test pairs (step {per_pair['step']}): Pearson r = {per_pair['pearson_r']:.2f}, "
+        ax2.set_title(f"over validation pairs (step {per_pair['step']}): Pearson r = {per_pair['pearson_r']:.2f}, "
                       f"Spearman = {per_pair['spearman_rho']:.2f}", fontsize=9)
         ax2.set_ylabel("pair's mean geodesic error")
     for a in axes[0]:
@@ -396,8 +396,8 @@ def training_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, out_p
         writer.writeheader()
         writer.writerows({k: r[k] for k in writer.fieldnames} for r in rows)
     lines = [f"# Training study: {dataset}", "", f"Schedule: {schedule}." if schedule else "", "",
-             "Each variant trains under the same wall-clock budget on the train split (no ground truth) and is "
-             "evaluated on the same test pairs (`surfmnet_sub`, no refinement). Errors x 1e-3.", "",
+             "Each variant trains under the same wall-clock budget on the train split without its validation shapes (no ground truth) and is "
+             "evaluated on the same validation pairs (`surfmnet_sub`, no refinement). Errors x 1e-3.", "",
              "| rank | variant | mean | 95th | max | steps | s / step | changes |", "|---|---|---|---|---|---|---|---|"]
     for r in sorted(rows, key=lambda r: r["rank"]):
         lines.append(f"| {r['rank']} | `{r['variant']}` | {_fmt3(r['mean'])} | {_fmt3(r['p95'])} | {_fmt3(r['max'])} "
@@ -425,7 +425,7 @@ def correlation_study(out_png: str | os.PathLike, out_json: str | os.PathLike, c
                       caches: Mapping[str, str | os.PathLike], pairs: Sequence[tuple[str, str]], dataset: str,
                       descriptor: str = "shot", seed: int = 0) -> dict[str, Any]:
     """Loss against error from a run's evaluated snapshots (:func:`evaluate_snapshots`), plus the final
-    model's loss per test pair (:func:`pair_losses`) against that pair's error."""
+    model's loss per validation pair (:func:`pair_losses`) against that pair's error."""
     evals = {int(p["step"]): p["eval"] for p in json.loads(Path(curve_json).read_text())}
     losses = pair_losses(final_model, caches, pairs, descriptor=descriptor, seed=seed)
     return correlation_report(out_png, out_json, train_log, evals, dataset,

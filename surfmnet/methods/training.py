@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import logging
 import os
+import re
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -28,8 +29,9 @@ from surfmnet.networks.diffusionnet import ShapeOperators, sparse_tensor
 logger = logging.getLogger(__name__)
 
 CHECKPOINT_VERSION = 1
-#: training precision -> autocast dtype of the descriptor network
+#: training precision -> autocast dtype of the descriptor network (``auto``: :func:`resolve_precision`)
 PRECISIONS = {"float32": None, "bf16": torch.bfloat16}
+PRECISION_CHOICES = ("auto", *PRECISIONS)
 
 
 @dataclass
@@ -46,7 +48,8 @@ class TrainConfig:
     device: str = "auto"
     preset: str = "custom"
     #: ``float32``, or ``bf16``: the descriptor network under bfloat16 autocast (CPUs with BF16
-    #: units, recent GPUs); the map solve and the losses stay in float32
+    #: units, recent GPUs); the map solve and the losses stay in float32; ``auto``: bf16 where the
+    #: device computes it natively, else float32 (:func:`resolve_precision`)
     precision: str = "float32"
     #: wall-clock budget: stop after this many seconds even before ``n_steps`` (None: no budget)
     max_seconds: float | None = None
@@ -54,8 +57,8 @@ class TrainConfig:
     grad_norm_every: int = 0
 
     def __post_init__(self) -> None:
-        if self.precision not in PRECISIONS:
-            raise ValueError(f"precision must be one of {sorted(PRECISIONS)}, got {self.precision!r}")
+        if self.precision not in PRECISION_CHOICES:
+            raise ValueError(f"precision must be one of {PRECISION_CHOICES}, got {self.precision!r}")
         if self.n_samples < 0:
             raise ValueError(f"n_samples must be >= 0 (0: every vertex), got {self.n_samples}")
 
@@ -112,6 +115,38 @@ def pick_device(requested: str = "auto") -> torch.device:
     if requested == "cuda" and not torch.cuda.is_available():
         raise RuntimeError("device 'cuda' requested but torch.cuda.is_available() is False")
     return torch.device(requested)
+
+
+def native_bf16(device: torch.device, cpuinfo: str | None = None) -> bool:
+    """Whether ``device`` computes bfloat16 matrix products in hardware: a CUDA GPU that supports
+    bf16, or a CPU with AVX512-BF16 or AMX-BF16 (``cpuinfo``: the text of ``/proc/cpuinfo``, read
+    when None). Elsewhere bf16 is emulated, many times slower than float32."""
+    if device.type == "cuda":
+        return bool(torch.cuda.is_bf16_supported())
+    if device.type != "cpu":
+        return False
+    if cpuinfo is None:
+        try:
+            cpuinfo = Path("/proc/cpuinfo").read_text()
+        except OSError:
+            return False
+    return re.search(r"\b(avx512_bf16|amx_bf16)\b", cpuinfo) is not None
+
+
+def resolve_precision(requested: str, device: torch.device) -> str:
+    """``auto`` -> ``bf16`` where :func:`native_bf16`, else ``float32``; other values unchanged."""
+    if requested not in PRECISION_CHOICES:
+        raise ValueError(f"precision must be one of {PRECISION_CHOICES}, got {requested!r}")
+    if requested != "auto":
+        return requested
+    return "bf16" if native_bf16(device) else "float32"
+
+
+def flush_denormals() -> None:
+    """Treat denormal floats as zero on the CPU: near-zero values (an identity-initialised residual
+    branch, vanishing gradients) otherwise take a slow microcode path on many x86 CPUs.
+    Results change only below float32's smallest normal number (1.2e-38)."""
+    torch.set_flush_denormal(True)
 
 
 def describe_device(device: torch.device) -> str:
@@ -346,6 +381,7 @@ def setup_training(cache_paths: Sequence[str | os.PathLike], model_config: Surfm
     if len(cache_paths) < 2:
         raise ValueError(f"training needs at least two shapes, got {len(cache_paths)}")
     device = pick_device(train_config.device)
+    flush_denormals()
     torch.manual_seed(train_config.seed)
     np.random.seed(train_config.seed)
     width = read_cache(cache_paths[0], names=[train_config.descriptor])[0][train_config.descriptor].shape[1]
@@ -479,15 +515,15 @@ def train(cache_paths: Sequence[str | os.PathLike], model_out: str | os.PathLike
     """
     model, shapes, optimizer, generator, device = setup_training(cache_paths, model_config, train_config,
                                                                  operator_paths)
-    model.autocast_dtype = PRECISIONS[train_config.precision]
+    precision = resolve_precision(train_config.precision, device)
+    model.autocast_dtype = PRECISIONS[precision]
     terms = [f"E{i + 1}" for i, on in enumerate(model.config.enabled) if on]
     if model.config.coupling_weight > 0:
         terms.append("coupling")
     rotate = train_config.descriptor == "xyz"  # an extrinsic input learns rotation invariance from data
     weighted = [f"{t}_weighted" for t in terms]
     grad_columns = [f"grad_{t}" for t in terms] if train_config.grad_norm_every else []
-    logger.info("training on %d shapes, %s, device %s, %s", len(shapes), train_config.preset, device,
-                train_config.precision)
+    logger.info("training on %d shapes, %s, device %s, %s", len(shapes), train_config.preset, device, precision)
 
     def step_loss(step: int) -> dict[str, torch.Tensor]:
         batch = sample_batch(shapes, train_config.batch_size, train_config.n_samples, generator, rotate=rotate)
@@ -504,7 +540,7 @@ def train(cache_paths: Sequence[str | os.PathLike], model_out: str | os.PathLike
     seconds = time.perf_counter() - t0
     done = end - start
     info = {"seconds": seconds, "seconds_per_step": seconds / max(done, 1), "steps": end, "final": last,
-            "device": str(device), "device_name": describe_device(device), "precision": train_config.precision,
+            "device": str(device), "device_name": describe_device(device), "precision": precision,
             "n_shapes": len(shapes), "shapes": [s.name for s in shapes],
             "preprocess": shapes[0].params, "descriptor": train_config.descriptor}
     save_checkpoint(model_out, model, None, end, train_config, extra=info)

@@ -2,8 +2,8 @@
 
 A dataset is a folder ``<data_dir>/<name>/`` with meshes in ``off/`` (or ``shapes/``)
 and optional ground truth ``corres/<shape>.vts``. ``config.yaml`` may register it
-with a split and a ground-truth kind; an unregistered folder gets defaults: every
-shape is used for training and testing, ground truth is used where ``.vts`` exist.
+with a split (train / val / test) and a ground-truth kind; an unregistered folder gets
+defaults: every shape is used for training and testing, ground truth where ``.vts`` exist.
 """
 
 from __future__ import annotations
@@ -38,7 +38,10 @@ class Dataset:
     path : dataset folder
     shapes : shape name -> mesh file, sorted by name
     ground_truth : "vts", "identity" (all shapes share connectivity) or "none"
-    train, test : shape names of the two splits
+    train, test : shape names of the train and test splits
+    val : shape names of the validation split (empty when none is configured): the studies select
+        settings on its pairs and train on ``train`` alone; the final ``sub`` models train on
+        ``train`` and ``val`` together (the published train split)
     remesh_target : vertex count to remesh to, or None
     generator : synthetic-dataset parameters when the project generates the meshes
     preprocess : the global ``preprocess`` config with this dataset's overrides merged in
@@ -62,6 +65,7 @@ class Dataset:
     preset: str | None = None
     models_from: str | None = None
     remesh_style: str = "isotropic"
+    val: list[str] = field(default_factory=list)
 
     def gt_file(self, shape: str) -> Path | None:
         """The shape's ``.vts`` file, or None when there is none (or ground truth is implicit)."""
@@ -86,14 +90,20 @@ class Dataset:
         ULRSSM family's protocol."""
         return [(a, b) for a in self.test for b in self.test]
 
+    def val_pairs(self) -> list[tuple[str, str]]:
+        """All unordered pairs of validation shapes with ground truth (source before target)."""
+        return list(combinations([s for s in self.val if self.has_ground_truth(s)], 2))
+
     def match_pairs(self) -> list[tuple[str, str]]:
         """Pairs to compute maps for: all unordered test pairs, with or without ground truth."""
         return list(combinations(self.test, 2))
 
     def shapes_for(self, setting: str) -> list[str]:
-        """Shapes the network is optimised on: ``sub`` = train split, ``all`` = every shape."""
+        """Shapes the network is optimised on: ``sub`` = train and validation splits (the published
+        train split), ``all`` = every shape."""
         if setting == "sub":
-            return list(self.train)
+            chosen = set(self.train) | set(self.val)
+            return [s for s in self.shapes if s in chosen]
         if setting == "all":
             return list(self.shapes)
         raise ValueError(f"unknown training setting {setting!r}; use 'sub' or 'all'")
@@ -107,6 +117,18 @@ def _split(names: list[str], bounds: list[int] | None, what: str, dataset: str) 
     if names and not chosen:
         raise ValueError(f"dataset {dataset!r}: {what} split {bounds} selects no shape out of {len(names)}")
     return chosen
+
+
+def _check_disjoint(names: list[str], split: Mapping[str, Any], dataset: str) -> None:
+    """The configured ranges of ``split`` select disjoint shapes (a shape is in one split only)."""
+    given = [(part, set(names[slice(*split[part])])) for part in ("train", "val", "test") if split.get(part) is not None]
+    for i, (part_a, shapes_a) in enumerate(given):
+        for part_b, shapes_b in given[i + 1:]:
+            common = sorted(shapes_a & shapes_b)
+            if common:
+                raise ValueError(f"dataset {dataset!r}: split ranges {part_a} {list(split[part_a])} and {part_b} "
+                                 f"{list(split[part_b])} overlap ({len(common)} shapes, first {common[0]!r}); "
+                                 f"a shape may be in one split only")
 
 
 def merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
@@ -144,6 +166,7 @@ def resolve_dataset(name: str, entry: Mapping[str, Any] | None, data_dir: str | 
         raise ValueError(f"dataset {name!r}: ground_truth must be one of {GROUND_TRUTH_KINDS}")
     names = list(shapes)
     split = entry.get("split", {})
+    _check_disjoint(names, split, name)
     remesh = entry.get("remesh") or {}
     return Dataset(
         name=name,
@@ -152,6 +175,7 @@ def resolve_dataset(name: str, entry: Mapping[str, Any] | None, data_dir: str | 
         ground_truth=ground_truth,
         train=_split(names, split.get("train"), "train", name),
         test=_split(names, split.get("test"), "test", name),
+        val=_split(names, split["val"], "val", name) if split.get("val") is not None else [],
         remesh_target=remesh.get("target_vertices"),
         generator=generator,
         registered=bool(entry) or generator is not None,

@@ -29,6 +29,8 @@ DATASETS = resolve_datasets(config, root=".")
 GENERATED = [name for name, d in DATASETS.items() if d.generator is not None]
 SETTINGS = ("sub", "all")
 REFINEMENTS = ("", "_icp")
+SEEDS = list(config["train"]["seeds"])
+STUDY_SEED = SEEDS[0]  # the studies and the figures train and read one seed: the first
 
 
 ABLATION_SLUGS = {name: variant_slug(name) for name in ABLATION_VARIANTS}
@@ -60,6 +62,7 @@ wildcard_constraints:
     shape=NAME_PATTERN,
     setting="sub|all",
     method=METHOD_PATTERN,
+    seed=r"\d+",
 
 
 def dataset_of(wildcards):
@@ -164,7 +167,18 @@ def models_dataset(ds):
 def model_input(wildcards):
     model = model_of(wildcards.method)
     source = models_dataset(dataset_of(wildcards))
-    return [f"results/models/{source}/{model}.pt"] if model else []
+    return [f"results/models/{source}/seed{wildcards.seed}/{model}.pt"] if model else []
+
+
+def method_seeds(method):
+    """Seeds a method is evaluated for: every `train.seeds` entry if it trains, else the first."""
+    return SEEDS if model_of(method) else SEEDS[:1]
+
+
+def eval_dirs(dataset, methods, root="results/eval"):
+    """Evaluation folders of `methods` on `dataset`, every seed of each, and the (method, seed) of each."""
+    pairs = [(m, s) for m in methods for s in method_seeds(m)]
+    return [f"{root}/{dataset}/seed{s}/{m}" for m, s in pairs], pairs
 
 
 def preset(wildcards):
@@ -230,12 +244,18 @@ def built_shapes(ds):
     return sorted(shapes)
 
 
+def trained_runs(ds):
+    """(model, seed) of every training the dataset's methods need."""
+    return [(m, s) for m in models_for(ds) for s in SEEDS]
+
+
 def report_inputs(w):
     ds = dataset_of(w)
+    source = models_dataset(ds)
     return {
-        "evals": [f"results/eval/{w.dataset}/{m}" for m in methods_for(ds)],
-        "train_benchmarks": [f"results/benchmarks/{models_dataset(ds)}/train/{m}.tsv" for m in models_for(ds)],
-        "train_logs": [f"results/models/{models_dataset(ds)}/{m}.csv" for m in models_for(ds)],
+        "evals": eval_dirs(w.dataset, methods_for(ds))[0],
+        "train_benchmarks": [f"results/benchmarks/{source}/train/seed{s}/{m}.tsv" for m, s in trained_runs(ds)],
+        "train_logs": [f"results/models/{source}/seed{s}/{m}.csv" for m, s in trained_runs(ds)],
         "preprocess_benchmarks": [
             f"results/benchmarks/{w.dataset}/{rule}/{s}.tsv"
             for s in built_shapes(ds)
@@ -284,15 +304,32 @@ def study_snapshots(study, n_steps):
 
 
 def study_variant_pairs(wildcards):
-    """Test pairs a study's variants are evaluated on."""
+    """Validation pairs a study's variants are evaluated on."""
     ds = dataset_of(wildcards)
     if wildcards.study == "training":
-        return ds.match_pairs()[: config["studies"]["training"]["n_pairs"]]
+        return study_pairs(ds)[: config["studies"]["training"]["n_pairs"]]
     return study_pairs(ds)
 
 
+def study_shapes(ds):
+    """Validation shapes the studies select on: never test shapes (a named error when there are none)."""
+    if not ds.val_pairs():
+        raise ValueError(
+            f"dataset {ds.name!r} has no validation pairs with ground truth: the studies select settings on "
+            f"validation shapes, never on test shapes; set datasets.{ds.name}.split.val (e.g. the last 10 "
+            f"shapes of the train range)"
+        )
+    return list(ds.val)
+
+
 def study_pairs(ds):
-    """Test pairs the studies evaluate on: all, or the first `studies.n_pairs`."""
+    """Validation pairs the studies evaluate on: all, or the first `studies.n_pairs`."""
+    study_shapes(ds)
     n = config["studies"]["n_pairs"]
-    pairs = ds.match_pairs()
+    pairs = ds.val_pairs()
     return pairs[:n] if n else pairs
+
+
+def study_evaluated(ds):
+    """Validation shapes the study pairs read geodesics of."""
+    return sorted({s for pair in study_pairs(ds) for s in pair})

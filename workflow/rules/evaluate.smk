@@ -8,11 +8,11 @@ rule evaluate:
         geodesics=lambda w: geodesic_files(w.dataset, evaluated_shapes(dataset_of(w))),
         operators=operator_input,
     output:
-        directory("results/eval/{dataset}/{method}"),
+        directory("results/eval/{dataset}/seed{seed}/{method}"),
     log:
-        "logs/{dataset}/evaluate/{method}.log",
+        "logs/{dataset}/evaluate/seed{seed}/{method}.log",
     benchmark:
-        "results/benchmarks/{dataset}/evaluate/{method}.tsv"
+        "results/benchmarks/{dataset}/evaluate/seed{seed}/{method}.tsv"
     # a model's evaluations before the next training (see geodesics)
     priority: 1
     conda:
@@ -22,6 +22,7 @@ rule evaluate:
         mem_mb=4000,
     params:
         code=code("evaluate"),
+        seed=lambda w: int(w.seed),
         test=lambda w: dataset_of(w).test,
         pairs=lambda w: dataset_of(w).match_pairs(),
         evaluated=lambda w: evaluated_shapes(dataset_of(w)),
@@ -55,8 +56,8 @@ rule report:
         "../envs/surfmnet.yaml"
     params:
         code=code("report"),
-        methods=lambda w: methods_for(dataset_of(w)),
-        models=lambda w: models_for(dataset_of(w)),
+        evals=lambda w: eval_dirs(w.dataset, methods_for(dataset_of(w)))[1],
+        trained=lambda w: trained_runs(dataset_of(w)),
         curve_max=config["evaluate"]["curve_max"],
     script:
         "../scripts/report.py"

@@ -4,7 +4,8 @@
 #   results/studies/<d>/correlation.png     unsupervised loss vs true error over training
 #   results/studies/<d>/training.md         loss conventions, initialisation and schedule under one budget
 #   results/studies/<d>/texture             texture-transfer pictures for a few test pairs
-# All train on the train split (setting `sub`) with `studies.preset` (else the dataset's preset).
+# All train on the train split alone (not `val`) with `studies.preset` (else the dataset's preset) and the first
+# of `train.seeds`, and are evaluated on validation pairs (`split.val`), never on test pairs.
 
 
 use rule train as train_variant with:
@@ -24,7 +25,7 @@ use rule train as train_variant with:
         code=code("train"),
         model=config["model"],
         preset=lambda w: study_preset(w),
-        seed=config["train"]["seed"],
+        seed=STUDY_SEED,
         descriptor=config["train"]["descriptor"],
         device=config["train"]["device"],
         overrides=lambda w: study_overrides(w.study, w.variant),
@@ -35,8 +36,8 @@ use rule train as train_variant with:
 use rule evaluate as evaluate_variant with:
     input:
         model="results/studies/{dataset}/{study}/{variant}/model.pt",
-        caches=lambda w: cache_files(w.dataset, dataset_of(w).test),
-        geodesics=lambda w: geodesic_files(w.dataset, evaluated_shapes(dataset_of(w))),
+        caches=lambda w: cache_files(w.dataset, study_shapes(dataset_of(w))),
+        geodesics=lambda w: geodesic_files(w.dataset, study_evaluated(dataset_of(w))),
     output:
         directory("results/studies/{dataset}/{study}/{variant}/eval"),
     log:
@@ -47,10 +48,11 @@ use rule evaluate as evaluate_variant with:
         study="k_sensitivity",
     params:
         code=code("evaluate"),
+        seed=STUDY_SEED,
         method="surfmnet_sub",
-        test=lambda w: dataset_of(w).test,
+        test=lambda w: study_shapes(dataset_of(w)),
         pairs=lambda w: study_pairs(dataset_of(w)),
-        evaluated=lambda w: evaluated_shapes(dataset_of(w)),
+        evaluated=lambda w: study_evaluated(dataset_of(w)),
         icp_iters=config["evaluate"]["icp_iters"],
         icp_samples=config["evaluate"]["icp_samples"],
         nn_precision=config["evaluate"]["nn_precision"],
@@ -67,8 +69,8 @@ rule evaluate_snapshots:
     input:
         model="results/studies/{dataset}/{study}/{variant}/model.pt",
         snapshots="results/studies/{dataset}/{study}/{variant}/snapshots",
-        caches=lambda w: cache_files(w.dataset, dataset_of(w).test),
-        geodesics=lambda w: geodesic_files(w.dataset, evaluated_shapes(dataset_of(w))),
+        caches=lambda w: cache_files(w.dataset, study_shapes(dataset_of(w))),
+        geodesics=lambda w: geodesic_files(w.dataset, study_evaluated(dataset_of(w))),
     output:
         curve="results/studies/{dataset}/{study}/{variant}/curve.json",
         evals=directory("results/studies/{dataset}/{study}/{variant}/snapshot_evals"),
@@ -85,8 +87,8 @@ rule evaluate_snapshots:
         mem_mb=4000,
     params:
         code=code("evaluate_snapshots"),
-        test=lambda w: dataset_of(w).test,
-        evaluated=lambda w: evaluated_shapes(dataset_of(w)),
+        test=lambda w: study_shapes(dataset_of(w)),
+        evaluated=lambda w: study_evaluated(dataset_of(w)),
         pairs=study_variant_pairs,
         descriptor=config["train"]["descriptor"],
         device=config["train"]["device"],
@@ -176,7 +178,7 @@ rule correlation_study:
         curve="results/studies/{dataset}/correlation/default/curve.json",
         log_csv="results/studies/{dataset}/correlation/default/train.csv",
         model="results/studies/{dataset}/correlation/default/model.pt",
-        caches=lambda w: cache_files(w.dataset, dataset_of(w).test),
+        caches=lambda w: cache_files(w.dataset, study_shapes(dataset_of(w))),
     output:
         png=report(
             "results/studies/{dataset}/correlation.png",
@@ -191,17 +193,19 @@ rule correlation_study:
         "../envs/surfmnet.yaml"
     params:
         code=code("study_report"),
-        test=lambda w: dataset_of(w).test,
+        test=lambda w: study_shapes(dataset_of(w)),
         pairs=lambda w: study_pairs(dataset_of(w)),
         descriptor=config["train"]["descriptor"],
-        seed=config["train"]["seed"],
+        seed=STUDY_SEED,
     script:
         "../scripts/study_report.py"
 
 
 rule texture_study:
     input:
-        evals=lambda w: [f"results/eval/{w.dataset}/{m}" for m in config["studies"]["texture"]["methods"]],
+        evals=lambda w: [
+            f"results/eval/{w.dataset}/seed{STUDY_SEED}/{m}" for m in config["studies"]["texture"]["methods"]
+        ],
         caches=lambda w: cache_files(w.dataset, dataset_of(w).test),
     output:
         report(
@@ -245,13 +249,14 @@ use rule evaluate as evaluate_ordered_pairs with:
         geodesics=lambda w: dijkstra_files(w.dataset, evaluated_shapes(dataset_of(w))),
         operators=operator_input,
     output:
-        directory("results/eval_ordered_dijkstra/{dataset}/{method}"),
+        directory("results/eval_ordered_dijkstra/{dataset}/seed{seed}/{method}"),
     log:
-        "logs/{dataset}/evaluate_ordered_dijkstra/{method}.log",
+        "logs/{dataset}/evaluate_ordered_dijkstra/seed{seed}/{method}.log",
     benchmark:
-        "results/benchmarks/{dataset}/evaluate_ordered_dijkstra/{method}.tsv"
+        "results/benchmarks/{dataset}/evaluate_ordered_dijkstra/seed{seed}/{method}.tsv"
     params:
         code=code("evaluate"),
+        seed=lambda w: int(w.seed),
         test=lambda w: dataset_of(w).test,
         pairs=lambda w: dataset_of(w).ordered_pairs(),
         evaluated=lambda w: evaluated_shapes(dataset_of(w)),
@@ -268,9 +273,12 @@ use rule evaluate as evaluate_ordered_pairs with:
 
 rule protocol_study:
     input:
-        ours=lambda w: [f"results/eval/{w.dataset}/{m}" for m in config["studies"]["protocols"]["methods"]],
+        ours=lambda w: [
+            f"results/eval/{w.dataset}/seed{STUDY_SEED}/{m}" for m in config["studies"]["protocols"]["methods"]
+        ],
         ordered=lambda w: [
-            f"results/eval_ordered_dijkstra/{w.dataset}/{m}" for m in config["studies"]["protocols"]["methods"]
+            f"results/eval_ordered_dijkstra/{w.dataset}/seed{STUDY_SEED}/{m}"
+            for m in config["studies"]["protocols"]["methods"]
         ],
     output:
         md="results/studies/{dataset}/protocols.md",
@@ -289,9 +297,11 @@ rule protocol_study:
 rule remeshing_study:
     """<d>'s networks on the same test shapes meshed otherwise (datasets with models_from: <d>)."""
     input:
-        reference=lambda w: [f"results/eval/{w.dataset}/{m}" for m in config["studies"]["remeshing"]["methods"]],
+        reference=lambda w: [
+            f"results/eval/{w.dataset}/seed{STUDY_SEED}/{m}" for m in config["studies"]["remeshing"]["methods"]
+        ],
         variants=lambda w: [
-            f"results/eval/{d}/{m}"
+            f"results/eval/{d}/seed{STUDY_SEED}/{m}"
             for d in config["studies"]["remeshing"]["datasets"]
             for m in config["studies"]["remeshing"]["methods"]
         ],

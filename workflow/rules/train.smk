@@ -1,5 +1,6 @@
 # Unsupervised training: `sub` optimises on the train split, `all` on every shape.
-# Neither reads ground truth. `train_diffusion`: the same losses on DiffusionNet features. An interrupted run resumes from results/models/<d>/resume_<setting>.pt
+# Neither reads ground truth. `train_diffusion`: the same losses on DiffusionNet features. One model per seed of
+# `train.seeds` (results/models/<d>/seed<s>/); an interrupted run resumes from its folder's resume_<model>.pt
 
 
 rule train:
@@ -7,12 +8,12 @@ rule train:
         caches=lambda w: training_caches(w, w.setting),
         operators=surfmnet_operators,
     output:
-        model="results/models/{dataset}/surfmnet_{setting}.pt",
-        log_csv="results/models/{dataset}/surfmnet_{setting}.csv",
+        model="results/models/{dataset}/seed{seed}/surfmnet_{setting}.pt",
+        log_csv="results/models/{dataset}/seed{seed}/surfmnet_{setting}.csv",
     log:
-        "logs/{dataset}/train/{setting}.log",
+        "logs/{dataset}/train/seed{seed}/surfmnet_{setting}.log",
     benchmark:
-        "results/benchmarks/{dataset}/train/surfmnet_{setting}.tsv"
+        "results/benchmarks/{dataset}/train/seed{seed}/surfmnet_{setting}.tsv"
     conda:
         "../envs/surfmnet.yaml"
     threads: 2
@@ -22,10 +23,10 @@ rule train:
         code=code("train"),
         model=config["model"],
         preset=lambda w: preset(w),
-        seed=config["train"]["seed"],
+        seed=lambda w: int(w.seed),
         descriptor=config["train"]["descriptor"],
         device=config["train"]["device"],
-        resume="results/models/{dataset}/resume_{setting}.pt",
+        resume="results/models/{dataset}/seed{seed}/resume_{setting}.pt",
     script:
         "../scripts/train.py"
 
@@ -35,20 +36,20 @@ use rule train as train_diffusion with:
         caches=lambda w: training_caches(w, w.setting),
         operators=lambda w: training_operators(w, w.setting),
     output:
-        model="results/models/{dataset}/diffusion_{setting}.pt",
-        log_csv="results/models/{dataset}/diffusion_{setting}.csv",
+        model="results/models/{dataset}/seed{seed}/diffusion_{setting}.pt",
+        log_csv="results/models/{dataset}/seed{seed}/diffusion_{setting}.csv",
     log:
-        "logs/{dataset}/train/diffusion_{setting}.log",
+        "logs/{dataset}/train/seed{seed}/diffusion_{setting}.log",
     benchmark:
-        "results/benchmarks/{dataset}/train/diffusion_{setting}.tsv"
+        "results/benchmarks/{dataset}/train/seed{seed}/diffusion_{setting}.tsv"
     params:
         code=code("train"),
         model=diffusion_model(),
         preset=diffusion_preset,
-        seed=config["train"]["seed"],
+        seed=lambda w: int(w.seed),
         descriptor=config["diffusion"]["descriptor"],
         device=config["train"]["device"],
-        resume="results/models/{dataset}/resume_diffusion_{setting}.pt",
+        resume="results/models/{dataset}/seed{seed}/resume_diffusion_{setting}.pt",
 
 
 rule train_fmnet:
@@ -58,12 +59,12 @@ rule train_fmnet:
         caches=lambda w: cache_files(w.dataset, dataset_of(w).train),
         geodesics=lambda w: geodesic_files(w.dataset, dataset_of(w).train),
     output:
-        model="results/models/{dataset}/fmnet.pt",
-        log_csv="results/models/{dataset}/fmnet.csv",
+        model="results/models/{dataset}/seed{seed}/fmnet.pt",
+        log_csv="results/models/{dataset}/seed{seed}/fmnet.csv",
     log:
-        "logs/{dataset}/train/fmnet.log",
+        "logs/{dataset}/train/seed{seed}/fmnet.log",
     benchmark:
-        "results/benchmarks/{dataset}/train/fmnet.tsv"
+        "results/benchmarks/{dataset}/train/seed{seed}/fmnet.tsv"
     conda:
         "../envs/surfmnet.yaml"
     threads: 2
@@ -73,9 +74,9 @@ rule train_fmnet:
         code=code("train_fmnet"),
         model=config["model"],
         preset=lambda w: fmnet_preset(w),
-        seed=config["train"]["seed"],
+        seed=lambda w: int(w.seed),
         descriptor=config["train"]["descriptor"],
         device=config["train"]["device"],
-        resume="results/models/{dataset}/resume_fmnet.pt",
+        resume="results/models/{dataset}/seed{seed}/resume_fmnet.pt",
     script:
         "../scripts/train_fmnet.py"

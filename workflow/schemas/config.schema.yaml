@@ -138,7 +138,15 @@ properties:
     default: {}
     properties:
       preset: {type: string, default: cpu, description: the schedule (a key of `presets`)}
-      seed: {type: integer, default: 0}
+      seeds:
+        type: array
+        items: {type: integer, minimum: 0}
+        minItems: 1
+        uniqueItems: true
+        default: [0]
+        description: >-
+          one model per seed for every method that trains (results/models/<d>/seed<s>/); tables show the
+          mean and standard deviation over seeds of each method's mean error; the studies use the first seed
       descriptor:
         enum: [shot, wks, hks, xyz]
         default: shot
@@ -166,9 +174,12 @@ properties:
         n_samples: {type: integer, minimum: 0, description: "vertices sampled per shape per step (0: every vertex)"}
         checkpoint_every: {type: integer, minimum: 1, default: 100, description: steps between rolling checkpoints}
         precision:
-          enum: [float32, bf16]
+          enum: [auto, float32, bf16]
           default: float32
-          description: bf16 runs the descriptor network under bfloat16 autocast; maps and losses stay float32
+          description: >-
+            bf16 runs the descriptor network under bfloat16 autocast; maps and losses stay float32;
+            auto - bf16 where the device computes it natively (CUDA; a CPU with AVX512-BF16 or AMX), else
+            float32 (emulated bf16 is many times slower than float32)
         max_seconds:
           type: [number, "null"]
           exclusiveMinimum: 0
@@ -277,11 +288,12 @@ properties:
           vertices of the target each ICP iteration fits its map on (null - every vertex, pyFM's
           algorithm); the final point map always covers every vertex
       precision:
-        enum: [float32, bf16]
-        default: bf16
+        enum: [auto, float32, bf16]
+        default: auto
         description: >-
-          the ResMLP feature network at test time - float32, or bf16 autocast (CPUs with BF16 and
-          GPUs; the maps are solved in float64 either way; the diffusion backbone stays float32)
+          the ResMLP feature network at test time - float32, bf16 autocast, or auto (bf16 where the
+          device computes it natively, CPUs with AVX512-BF16 or AMX and GPUs, else float32; the maps are
+          solved in float64 either way; the diffusion backbone stays float32)
       nn_precision:
         enum: [float32, float64]
         default: float32
@@ -305,7 +317,7 @@ properties:
     additionalProperties: false
     default: {}
     properties:
-      n_pairs: {type: [integer, "null"], minimum: 1, default: 60, description: "test pairs per variant (null: all)"}
+      n_pairs: {type: [integer, "null"], minimum: 1, default: 60, description: "validation pairs per variant (null: all)"}
       preset: {type: [string, "null"], default: quick, description: "schedule of every study run (null: the dataset's)"}
       k_values:
         type: array
@@ -349,7 +361,7 @@ properties:
         default: {}
         properties:
           seconds: {type: number, exclusiveMinimum: 0, default: 300, description: wall-clock budget of each variant}
-          n_pairs: {type: integer, minimum: 1, default: 15, description: test pairs each variant is evaluated on}
+          n_pairs: {type: integer, minimum: 1, default: 15, description: validation pairs each variant is evaluated on}
           snapshots: {type: integer, minimum: 1, default: 4, description: points of each convergence curve}
           variants:
             description: name -> overrides of model and schedule fields (the preset is `studies.training.preset`)
@@ -370,8 +382,13 @@ properties:
         split:
           type: object
           additionalProperties: false
+          description: >-
+            [start, stop) index ranges into the shapes sorted by name; ranges must not overlap. The
+            studies train on `train` and select on `val` pairs (never test pairs); the final `sub` models
+            train on `train` and `val` together
           properties:
             train: {$ref: "#/$defs/bounds"}
+            val: {$ref: "#/$defs/bounds"}
             test: {$ref: "#/$defs/bounds"}
         remesh:
           type: object
