@@ -397,7 +397,8 @@ def training_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, out_p
         writer.writerows({k: r[k] for k in writer.fieldnames} for r in rows)
     lines = [f"# Training study: {dataset}", "", f"Schedule: {schedule}." if schedule else "", "",
              "Each variant trains under the same wall-clock budget on the train split without its validation "
-             "shapes (no ground truth) and is evaluated on the same validation pairs (`surfmnet_sub`, no refinement). Errors x 1e-3.", "",
+             "shapes (no ground truth) and is evaluated on the same validation pairs (`surfmnet_sub`, no "
+             "refinement). Errors x 1e-3.", "",
              "| rank | variant | mean | 95th | max | steps | s / step | changes |", "|---|---|---|---|---|---|---|---|"]
     for r in sorted(rows, key=lambda r: r["rank"]):
         lines.append(f"| {r['rank']} | `{r['variant']}` | {_fmt3(r['mean'])} | {_fmt3(r['p95'])} | {_fmt3(r['max'])} "
