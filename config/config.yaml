@@ -20,7 +20,8 @@ preprocess:
   wks: {n_energies: 100}
   hks: {n_times: 16}
   geodesics:
-    method: heat            # heat | fmm | exact (exact needs the optional gdist package)
+    method: heat            # heat | fmm | exact | dijkstra (exact needs the optional pygeodesic package)
+    subdivisions: 0         # rounds of midpoint subdivision for heat / fmm (distances kept on the original vertices)
 
 train:
   preset: cpu               # a key of `presets` below

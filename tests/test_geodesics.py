@@ -57,3 +57,132 @@ def test_dijkstra_is_exact_on_a_grid_graph_and_over_estimates_a_sphere(sphere):
     great_circle = np.arccos(np.clip(unit[[0, 400]] @ unit.T, -1, 1))
     assert np.all(d >= great_circle * 0.999 - 1e-9)
     assert np.abs(d - great_circle).max() < 0.1 * np.pi
+
+
+# subdivisions, exact (pygeodesic), vertex order
+
+
+def icosphere(level):
+    import trimesh
+
+    s = trimesh.creation.icosphere(subdivisions=level)
+    return np.asarray(s.vertices, dtype=np.float64), np.asarray(s.faces, dtype=np.int64)
+
+
+def great_circle(verts, sources):
+    unit = verts / np.linalg.norm(verts, axis=1, keepdims=True)
+    return np.arccos(np.clip(unit[sources] @ unit.T, -1, 1))
+
+
+def mean_edge(verts, faces):
+    return float(np.linalg.norm(verts[faces[:, 0]] - verts[faces[:, 1]], axis=1).mean())
+
+
+def test_subdivided_heat_is_closer_to_the_great_circle_at_short_range():
+    verts, faces = icosphere(3)
+    sources = [0, 17, 100, 333]
+    gc = great_circle(verts, sources)
+    short = (gc > 0.5 * mean_edge(verts, faces)) & (gc < 4 * mean_edge(verts, faces))  # within about four edges
+    bias = {k: np.abs(geodesic_distances(verts, faces, sources, "heat", subdivisions=k)[short] / gc[short] - 1).mean()
+            for k in (0, 1, 2)}
+    # the heat method's smoothing shrinks with the edge length it is solved on
+    assert bias[1] < 0.75 * bias[0] and bias[2] < 0.75 * bias[1]
+    # fast marching over-estimates short distances; one subdivision reduces that too
+    fmm = {k: geodesic_distances(verts, faces, sources, "fmm", subdivisions=k)[short] / gc[short] for k in (0, 1)}
+    assert np.abs(fmm[1] - 1).mean() < 0.8 * np.abs(fmm[0] - 1).mean()
+
+
+@pytest.mark.parametrize("method", ["heat", "fmm"])
+def test_subdivisions_keep_the_original_vertices_matrix(method):
+    verts, faces = icosphere(2)
+    n = len(verts)
+    full = geodesic_distances(verts, faces, method=method, subdivisions=1)
+    assert full.shape == (n, n)
+    np.testing.assert_allclose(full, full.T)
+    assert np.all(np.diag(full) == 0)
+    rows = geodesic_distances(verts, faces, sources=[5, 7], method=method, subdivisions=1)
+    assert rows.shape == (2, n)
+    # the same surface: close to the unsubdivided distances, and not the same numbers
+    plain = geodesic_distances(verts, faces, sources=[5, 7], method=method)
+    assert np.abs(rows - plain).max() < 0.1 and np.abs(rows - plain).max() > 1e-6
+
+
+def test_subdivisions_are_refused_where_they_change_nothing():
+    verts, faces = icosphere(1)
+    for method in ("exact", "dijkstra"):
+        with pytest.raises(ValueError, match="takes no subdivisions"):
+            geodesic_distances(verts, faces, sources=[0], method=method, subdivisions=1)
+    with pytest.raises(ValueError, match=">= 0"):
+        geodesic_distances(verts, faces, sources=[0], method="heat", subdivisions=-1)
+
+
+def test_subdivide_midpoints_keeps_vertices_first_and_the_area():
+    import trimesh
+
+    from surfmnet.geometry.geodesics import subdivide_midpoints
+
+    verts, faces = icosphere(1)
+    fine_v, fine_f = subdivide_midpoints(verts, faces, 2)
+    np.testing.assert_array_equal(fine_v[: len(verts)], verts)
+    assert len(fine_f) == 16 * len(faces)
+    area = lambda v, f: trimesh.Trimesh(v, f, process=False).area  # noqa: E731
+    assert area(fine_v, fine_f) == pytest.approx(area(verts, faces), rel=1e-12)
+
+
+def test_exact_matches_great_circles_and_is_symmetric():
+    pytest.importorskip("pygeodesic")
+    verts, faces = icosphere(3)
+    sources = list(range(0, len(verts), 40))
+    dist = geodesic_distances(verts, faces, sources=sources, method="exact")
+    gc = great_circle(verts, sources)
+    far = gc > 0.5 * mean_edge(verts, faces)  # not the sources (arccos leaves them ~1e-8 from 0)
+    # the inscribed polyhedron is slightly shorter than the sphere: a fraction of a percent
+    ratio = dist[far] / gc[far]
+    assert np.all(ratio < 1 + 1e-9) and ratio.min() > 0.99
+    assert np.all(dist[np.arange(len(sources)), sources] == 0)
+    # better than the approximate methods on the same mesh
+    for method in ("heat", "fmm"):
+        approx = geodesic_distances(verts, faces, sources=sources, method=method)
+        assert np.abs(dist - gc).max() < 0.5 * np.abs(approx - gc).max()
+    # explicit sources are not symmetrised: symmetry is the solver's own
+    square = geodesic_distances(verts, faces, sources=sources, method="exact")[:, sources]
+    np.testing.assert_allclose(square, square.T, atol=1e-9)
+
+
+def test_exact_names_the_missing_package(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pygeodesic", None)
+    monkeypatch.setitem(sys.modules, "pygeodesic.geodesic", None)
+    with pytest.raises(ImportError, match=r"pygeodesic.*pip install"):
+        geodesic_distances(*icosphere(1), sources=[0], method="exact")
+
+
+@pytest.mark.parametrize("method,subdivisions", [("heat", 0), ("heat", 1), ("fmm", 0), ("fmm", 1), ("dijkstra", 0),
+                                                 ("exact", 0)])
+def test_distances_permute_with_the_vertices(method, subdivisions):
+    if method == "exact":
+        pytest.importorskip("pygeodesic")
+    verts, faces = icosphere(2)
+    perm = np.random.default_rng(0).permutation(len(verts))  # new vertex i is old vertex perm[i]
+    inverse = np.argsort(perm)
+    new_verts, new_faces = verts[perm], inverse[faces]
+    sources = [0, 11, 99]
+    old = geodesic_distances(verts, faces, sources=perm[sources], method=method, subdivisions=subdivisions)
+    new = geodesic_distances(new_verts, new_faces, sources=sources, method=method, subdivisions=subdivisions)
+    np.testing.assert_allclose(new, old[:, perm], atol=1e-8)
+
+
+def test_compute_geodesics_records_method_and_subdivisions(tmp_path):
+    import json
+
+    from surfmnet.cache import read_h5, write_h5
+    from surfmnet.workflow.stages import FORMAT_VERSION, compute_geodesics
+
+    verts, faces = icosphere(1)
+    write_h5(tmp_path / "mesh.h5", {"verts": verts, "faces": faces}, {"format_version": FORMAT_VERSION, "shape": "ico"})
+    compute_geodesics(tmp_path / "mesh.h5", tmp_path / "geod.h5", method="fmm", subdivisions=1)
+    data, attrs = read_h5(tmp_path / "geod.h5")
+    params = attrs["params"] if isinstance(attrs["params"], dict) else json.loads(attrs["params"])
+    assert params == {"method": "fmm", "subdivisions": 1}
+    assert data["dist"].shape == (len(verts), len(verts))

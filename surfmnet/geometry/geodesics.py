@@ -1,6 +1,8 @@
 """Geodesic distance matrices, used for evaluation only (never by training).
 
-Details: ``docs/design/geometry_geodesics.md``.
+Per-source distance functions (:func:`distance_function`) for heat, fast marching, exact MMP and
+edge-graph Dijkstra, optionally on a midpoint-subdivided mesh, and the matrix builder
+:func:`geodesic_distances`. Details: ``docs/design/geometry_geodesics.md``.
 """
 
 from __future__ import annotations
@@ -12,14 +14,51 @@ import numpy as np
 
 logger = logging.getLogger(__name__)
 
-#: heat / fmm (potpourri3d), exact (gdist, optional), dijkstra (shortest paths along mesh edges,
-#: scipy: what the ULRSSM family's benchmark files use; it over-estimates surface distances)
+#: heat / fmm (potpourri3d), exact (MMP, the optional pygeodesic package), dijkstra (shortest paths
+#: along mesh edges, scipy: what the ULRSSM family's benchmark files use; it over-estimates surface distances)
 GEODESIC_METHODS = ("heat", "fmm", "exact", "dijkstra")
 
+#: methods that accept ``subdivisions > 0``. Not exact: midpoint subdivision keeps the polyhedral
+#: surface, so exact distances would not change, only their cost. Not dijkstra: the new edges are
+#: parallel half-copies of the old ones and give no shorter edge paths between original vertices
+#: (docs/design/geometry_geodesics.md).
+SUBDIVIDED_METHODS = ("heat", "fmm")
 
-def _distance_function(verts: np.ndarray, faces: np.ndarray, method: str) -> Callable[[int], np.ndarray]:
-    verts = np.ascontiguousarray(verts, dtype=np.float64)
-    faces = np.ascontiguousarray(faces, dtype=np.int64)
+PYGEODESIC_MISSING = ("geodesics method 'exact' needs the optional package pygeodesic "
+                      "(pip install 'pygeodesic>=0.1.11,<0.2', or pip install -e '.[dev]')")
+
+
+def subdivide_midpoints(verts: np.ndarray, faces: np.ndarray, rounds: int) -> tuple[np.ndarray, np.ndarray]:
+    """``rounds`` rounds of midpoint subdivision (each triangle into four).
+
+    The original vertices keep their indices (they come first) and the polyhedral surface is
+    unchanged (new vertices are edge midpoints), so exact distances between original vertices are
+    the same on the subdivided mesh.
+
+    Parameters
+    ----------
+    verts : (V, 3) float
+    faces : (F, 3) int
+    rounds : int >= 0
+
+    Returns
+    -------
+    verts : (V', 3) float64, ``verts[:V]`` the input vertices
+    faces : (4**rounds * F, 3) int64
+    """
+    import trimesh
+
+    if rounds < 0:
+        raise ValueError(f"subdivisions must be >= 0, got {rounds}")
+    verts = np.asarray(verts, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    for _ in range(int(rounds)):
+        verts, faces = trimesh.remesh.subdivide(verts, faces)
+    return np.asarray(verts, dtype=np.float64), np.asarray(faces, dtype=np.int64)
+
+
+def _solver(verts: np.ndarray, faces: np.ndarray, method: str) -> Callable[[int], np.ndarray]:
+    """Per-source distances to every vertex of (verts, faces), for one method."""
     if method == "heat":
         import potpourri3d as pp3d
 
@@ -37,13 +76,14 @@ def _distance_function(verts: np.ndarray, faces: np.ndarray, method: str) -> Cal
         return fmm
     if method == "exact":
         try:
-            import gdist
+            import pygeodesic.geodesic as geo
         except ImportError:
-            raise ImportError("geodesics method 'exact' needs the optional package gdist (pip install gdist)") from None
-        faces32 = faces.astype(np.int32)
+            raise ImportError(PYGEODESIC_MISSING) from None
+        algorithm = geo.PyGeodesicAlgorithmExact(verts, faces.astype(np.int32))
 
         def exact(i: int) -> np.ndarray:
-            return gdist.compute_gdist(verts, faces32, source_indices=np.array([i], dtype=np.int32))
+            dist, _ = algorithm.geodesicDistances(np.array([int(i)], dtype=np.int32), None)
+            return np.asarray(dist, dtype=np.float64)
 
         return exact
     if method == "dijkstra":
@@ -56,17 +96,57 @@ def _distance_function(verts: np.ndarray, faces: np.ndarray, method: str) -> Cal
         graph = sp.csr_matrix((lengths, (edges[:, 0], edges[:, 1])), shape=(len(verts), len(verts)))
 
         block: dict[int, np.ndarray] = {}
+        last = [-2]
 
         def shortest_paths(i: int) -> np.ndarray:
-            # sources come in order: solve 256 at a time in one C call, not one Python call each
-            if int(i) not in block:
+            # consecutive sources (a full matrix): solve 256 at a time in one C call, not one Python
+            # call each; any other order (sampled sources) solves one at a time
+            i = int(i)
+            if i not in block:
                 block.clear()
-                rows = np.arange(int(i), min(int(i) + 256, len(verts)))
-                block.update(zip(rows.tolist(), dijkstra(graph, directed=False, indices=rows)))
-            return block[int(i)]
+                stop = min(i + 256, graph.shape[0]) if i == last[0] + 1 else i + 1
+                rows = np.arange(i, stop)
+                block.update(zip(rows.tolist(), np.atleast_2d(dijkstra(graph, directed=False, indices=rows))))
+            last[0] = i
+            return block[i]
 
         return shortest_paths
     raise ValueError(f"unknown geodesic method {method!r}; use one of {GEODESIC_METHODS}")
+
+
+def distance_function(verts: np.ndarray, faces: np.ndarray, method: str = "heat",
+                      subdivisions: int = 0) -> Callable[[int], np.ndarray]:
+    """A reusable per-source geodesic distance function (one factorisation / set-up, many sources).
+
+    Parameters
+    ----------
+    verts : (V, 3) float
+    faces : (F, 3) int
+    method : one of :data:`GEODESIC_METHODS`
+    subdivisions : int >= 0, rounds of midpoint subdivision before solving (heat, fmm only, see
+        :data:`SUBDIVIDED_METHODS`); sources and returned distances are the original vertices'.
+
+    Returns
+    -------
+    fn : callable, ``fn(i)`` -> (V,) float64, distances from vertex ``i`` to every original vertex
+        (unsymmetrised, unclipped)
+    """
+    if method not in GEODESIC_METHODS:
+        raise ValueError(f"unknown geodesic method {method!r}; use one of {GEODESIC_METHODS}")
+    subdivisions = int(subdivisions)
+    if subdivisions < 0:
+        raise ValueError(f"subdivisions must be >= 0, got {subdivisions}")
+    if subdivisions and method not in SUBDIVIDED_METHODS:
+        reason = {"exact": "it leaves exact polyhedral distances unchanged",
+                  "dijkstra": "it adds no shorter edge paths between the original vertices"}[method]
+        raise ValueError(f"geodesics method {method!r} takes no subdivisions (midpoint subdivision: {reason}); "
+                         f"use subdivisions 0 or one of {SUBDIVIDED_METHODS}")
+    n = len(verts)
+    verts, faces = subdivide_midpoints(verts, faces, subdivisions)
+    solve = _solver(np.ascontiguousarray(verts), np.ascontiguousarray(faces), method)
+    if not subdivisions:
+        return lambda i: np.asarray(solve(int(i)), dtype=np.float64)
+    return lambda i: np.asarray(solve(int(i)), dtype=np.float64)[:n]
 
 
 def geodesic_distances(
@@ -75,6 +155,7 @@ def geodesic_distances(
     sources: Iterable[int] | None = None,
     method: str = "heat",
     progress: bool = False,
+    subdivisions: int = 0,
 ) -> np.ndarray:
     """Geodesic distances from each source vertex to every vertex.
 
@@ -84,22 +165,25 @@ def geodesic_distances(
     faces : (F, 3) int
     sources : source vertex indices (default: all vertices)
     method : one of :data:`GEODESIC_METHODS`
+    subdivisions : int >= 0, rounds of midpoint subdivision the solver works on (see
+        :func:`distance_function`); the result is restricted to the original vertices
 
     Returns
     -------
-    dist : (S, V) float64 ; for all sources and the heat method the matrix is
-        symmetrised, ``(D + D.T) / 2``, since the heat method is not exactly symmetric.
+    dist : (S, V) float64 ; for all sources the matrix is symmetrised, ``(D + D.T) / 2``, since
+        the heat method (and fast marching) is not exactly symmetric.
     """
     n = len(verts)
     all_sources = sources is None
     src = np.arange(n) if all_sources else np.asarray(list(sources), dtype=np.int64)
-    fn = _distance_function(verts, faces, method)
+    fn = distance_function(verts, faces, method, subdivisions)
     out = np.empty((len(src), n), dtype=np.float64)
     iterator = src
     if progress:
         from tqdm import tqdm
 
-        iterator = tqdm(src, desc=f"geodesics ({method})", unit="src", mininterval=2.0)
+        label = f"{method}, {subdivisions} subdivisions" if subdivisions else method
+        iterator = tqdm(src, desc=f"geodesics ({label})", unit="src", mininterval=2.0)
     for row, s in enumerate(iterator):
         out[row] = fn(int(s))
     if not np.all(np.isfinite(out)):

@@ -120,6 +120,7 @@ rule geodesics:
     params:
         code=code("geodesics"),
         method=lambda w: prep(w, "geodesics")["method"],
+        subdivisions=lambda w: prep(w, "geodesics")["subdivisions"],
     script:
         "../scripts/geodesics.py"
 

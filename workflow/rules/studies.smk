@@ -236,6 +236,7 @@ use rule geodesics as geodesics_dijkstra with:
     params:
         code=code("geodesics"),
         method="dijkstra",
+        subdivisions=0,
 
 
 use rule evaluate as evaluate_ordered_pairs with:

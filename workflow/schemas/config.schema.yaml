@@ -115,7 +115,21 @@ properties:
         type: object
         additionalProperties: false
         default: {}
-        properties: {method: {enum: [heat, fmm, exact, dijkstra], default: heat}}
+        properties:
+          method:
+            enum: [heat, fmm, exact, dijkstra]
+            default: heat
+            description: >
+              distances the tables are scored with: heat method or fast marching (potpourri3d), exact
+              polyhedral geodesics (MMP, needs the optional pygeodesic package), or shortest paths along mesh edges
+          subdivisions:
+            type: integer
+            minimum: 0
+            default: 0
+            description: >
+              rounds of midpoint subdivision the heat / fmm solver works on (the surface is unchanged; the
+              distances are restricted to the original vertices); each round quarters the edge length and costs
+              time. exact and dijkstra take 0 only (see docs/design/geometry_geodesics.md)
   train:
     type: object
     additionalProperties: false

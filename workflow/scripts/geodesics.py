@@ -6,4 +6,5 @@ sys.path.insert(0, str(Path(snakemake.scriptdir).resolve().parents[1]))  # the c
 from surfmnet.workflow.stages import compute_geodesics
 from surfmnet.workflow.glue import run_rule
 
-run_rule(snakemake, compute_geodesics, snakemake.input[0], snakemake.output[0], method=snakemake.params.method)
+run_rule(snakemake, compute_geodesics, snakemake.input[0], snakemake.output[0], method=snakemake.params.method,
+         subdivisions=snakemake.params.subdivisions)
