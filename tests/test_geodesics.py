@@ -186,3 +186,16 @@ def test_compute_geodesics_records_method_and_subdivisions(tmp_path):
     params = attrs["params"] if isinstance(attrs["params"], dict) else json.loads(attrs["params"])
     assert params == {"method": "fmm", "subdivisions": 1}
     assert data["dist"].shape == (len(verts), len(verts))
+
+
+def test_pair_distances_are_the_matrix_entries():
+    from surfmnet.geometry.geodesics import distance_function, pair_distances
+
+    verts, faces = icosphere(2)
+    sources, targets = np.array([3, 3, 40, 7, 40]), np.array([10, 3, 0, 150, 41])
+    full = geodesic_distances(verts, faces, sources=np.unique(sources), method="fmm")
+    rows = {s: r for s, r in zip(np.unique(sources), full)}
+    expected = [rows[s][t] for s, t in zip(sources, targets)]
+    np.testing.assert_allclose(pair_distances(distance_function(verts, faces, "fmm"), sources, targets), expected)
+    with pytest.raises(ValueError, match="differ in shape"):
+        pair_distances(distance_function(verts, faces, "fmm"), sources, targets[:2])

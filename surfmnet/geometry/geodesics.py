@@ -1,8 +1,7 @@
-"""Geodesic distance matrices, used for evaluation only (never by training).
-
-Per-source distance functions (:func:`distance_function`) for heat, fast marching, exact MMP and
-edge-graph Dijkstra, optionally on a midpoint-subdivided mesh, and the matrix builder
-:func:`geodesic_distances`. Details: ``docs/design/geometry_geodesics.md``.
+"""Geodesic distances, used for evaluation only (never by training): per-source functions for heat,
+fast marching, exact MMP and edge-graph Dijkstra, optionally on a midpoint-subdivided mesh
+(:func:`distance_function`), all-pairs matrices and sampled vertex pairs.
+Details: ``docs/design/geometry_geodesics.md``.
 """
 
 from __future__ import annotations
@@ -193,3 +192,28 @@ def geodesic_distances(
         out = 0.5 * (out + out.T)
         np.fill_diagonal(out, 0.0)
     return out
+
+
+def pair_distances(fn: Callable[[int], np.ndarray], sources: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Distances between vertex pairs, one call of a per-source function per distinct source.
+
+    Parameters
+    ----------
+    fn : per-source distance function (:func:`distance_function`)
+    sources, targets : (N,) int, the pairs ``(sources[k], targets[k])``
+
+    Returns
+    -------
+    dist : (N,) float64, ``fn(sources[k])[targets[k]]`` clipped at 0
+    """
+    sources, targets = np.asarray(sources, dtype=np.int64), np.asarray(targets, dtype=np.int64)
+    if sources.shape != targets.shape:
+        raise ValueError(f"sources {sources.shape} and targets {targets.shape} differ in shape")
+    out = np.empty(len(sources), dtype=np.float64)
+    distinct, inverse = np.unique(sources, return_inverse=True)
+    for j, s in enumerate(distinct):
+        rows = np.flatnonzero(inverse == j)
+        out[rows] = fn(int(s))[targets[rows]]
+    if not np.all(np.isfinite(out)):
+        raise RuntimeError("geodesic solver returned non-finite distances (disconnected mesh?)")
+    return np.maximum(out, 0.0)
