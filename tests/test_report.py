@@ -49,3 +49,14 @@ def test_seed_statistics_are_the_mean_and_spread_over_seeds():
     assert "| surfmnet_sub | 40.00 ± 10.00 |" in table and "3 seeds" in table
     keyed = by_method_and_seed([("a", 0), ("a", 1), ("b", 0)], ["x", "y", "z"])
     assert keyed == {"a": {0: "x", 1: "y"}, "b": {0: "z"}}
+
+
+def test_field_figures_carry_their_protocol_and_source():
+    from surfmnet.evaluation.report import build_field_table, field_results
+
+    faust = field_results("faust_remeshed")
+    assert faust["ULRSSM"]["value"] == 0.016 and "fine-tuning" in faust["ULRSSM"]["protocol"]
+    assert set(field_results("scape_from_faust")) >= {"ULRSSM", "ULRSSM (no fine-tuning)", "DiffZO"}
+    table = build_field_table("scape_remeshed")
+    assert "quoted, not measured here" in table and "| AttentiveFMaps | 22.0 |" in table
+    assert build_field_table("synthetic") == ""

@@ -58,7 +58,7 @@ def test_ablation_ranks_follow_the_errors_and_compare_with_the_paper(tmp_path, o
     assert f"correlation of our ordering with the paper's: {rho:.2f}" in md
     stability = 1 - 6 * 2 / (9 * (81 - 1))  # Spearman with one adjacent swap
     assert f"ordering at step 125 with the final one: {stability:.2f}" in md
-    assert "250 steps x 4 pairs x 600 vertices, K = 30, 60 test pairs" in md
+    assert "250 steps x 4 pairs x 600 vertices, K = 30, 60 validation pairs" in md
     assert (tmp_path / "a.png").stat().st_size > 1000
     with open(tmp_path / "a.csv") as fh:
         table = list(csv.DictReader(fh))
@@ -124,7 +124,7 @@ def test_protocol_report_pools_over_points_and_quotes_published_figures(tmp_path
     assert rows[0]["ours_mean"] == pytest.approx(0.03) and rows[0]["ulrssm_mean"] == pytest.approx(0.02)
     assert rows[0]["ours_pairs"] == 2 and rows[0]["ulrssm_pairs"] == 3
     text = (tmp_path / "p.md").read_text()
-    assert "| m (measured) | 30.0 | 20.0 |" in text and "X (quoted: somewhere)" in text and "16.0" in text
+    assert "| m (measured) | 30.0 | 20.0 |" in text and "X (quoted: somewhere; protocol not stated)" in text and "16.0" in text
 
 
 def test_remeshing_report_compares_the_pairs_both_datasets_hold(tmp_path):

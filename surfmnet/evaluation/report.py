@@ -30,10 +30,21 @@ def paper_results() -> dict[str, Any]:
 
 def field_results(dataset: str) -> dict[str, dict[str, Any]]:
     """Published figures of later methods on ``dataset`` (surfmnet/data/field_results.json), as
-    ``{name: {"value": float, "source": str}}``; empty where none are recorded."""
+    ``{name: {"value": float, "protocol": str, "source": str}}``; empty where none are recorded."""
     data = json.loads(resources.files("surfmnet").joinpath("data/field_results.json").read_text())
-    short = "Cao et al. 2023"
-    return {name: {"value": value, "source": short} for name, value in data.get(dataset, {}).items()}
+    return {e["method"]: {k: e[k] for k in ("value", "protocol", "source")}
+            for e in data["entries"] if e["dataset"] == dataset}
+
+
+def build_field_table(dataset: str) -> str:
+    """The later methods' published figures on ``dataset``, each with its protocol (quoted, not measured)."""
+    rows = field_results(dataset)
+    if not rows:
+        return ""
+    lines = ["", "## Later methods (quoted, not measured here)", "",
+             "| Method | Mean | Protocol | Source |", "|---|---:|---|---|"]
+    lines += [f"| {name} | {r['value'] * 1e3:.1f} | {r['protocol']} | {r['source']} |" for name, r in rows.items()]
+    return "\n".join(lines) + "\n"
 
 
 def read_benchmark_seconds(paths: Sequence[str | os.PathLike]) -> list[float]:
@@ -351,7 +362,7 @@ def build_report(dataset: str, out_dir: str | os.PathLike, eval_dirs: Mapping[st
                 seed, log_csv = min(by_seed.items())
                 plot_training_balance(tmp / f"training_{model}.png", log_csv,
                                       f"{dataset}: {model} (seed {seed}), loss balance")
-        (tmp / "table.md").write_text(build_table(dataset, evaluated, paper))
+        (tmp / "table.md").write_text(build_table(dataset, evaluated, paper) + build_field_table(dataset))
         (tmp / "paper_table.md").write_text(build_paper_table(dataset, evaluated, paper))
         (tmp / "runtime.md").write_text(build_runtime(dataset, summary.get("device_name") or "?", runtime_rows, paper))
     return summary

@@ -466,7 +466,11 @@ def protocol_report(out_md: str | os.PathLike, out_csv: str | os.PathLike,
              "|---|---:|---:|"]
     lines += [f"| {r['method']} (measured) | {1e3 * r['ours_mean']:.1f} | {1e3 * r['ulrssm_mean']:.1f} |" for r in rows]
     for name, entry in (published or {}).items():
-        lines.append(f"| {name} (quoted: {entry['source']}) | | {1e3 * float(entry['value']):.1f} |")
+        # a quoted figure sits in the column of the protocol it was measured under
+        value = f"{1e3 * float(entry['value']):.1f}"
+        ordered = "ordered" in entry.get("protocol", "ordered")
+        quoted = f"{name} (quoted: {entry['source']}; {entry.get('protocol', 'protocol not stated')})"
+        lines.append(f"| {quoted} | | {value} |" if ordered else f"| {quoted} | {value} | |")
     with atomic_path(out_md) as tmp:
         Path(tmp).write_text("\n".join(lines) + "\n")
     return rows
