@@ -2,10 +2,6 @@
 network, against this machine's own matrix-multiply FLOP/s for the same dtype, measured in the run.
 
     python benchmarks/bench_train.py [--preset cpu] [--steps 20] [--precision float32 bf16] [--compile]
-                                     [--keep-denormals]
-
-``--keep-denormals`` times the steps without the training's flush of denormal floats to zero
-(:func:`surfmnet.methods.training.flush_denormals`), to measure what the flush buys on this CPU.
 
 Uses FAUST_r-sized random inputs (V=5000, D=352, K of the preset): the timings do not depend on
 the values. FLOPs of the network: 2 linear layers per residual block, 2*N*D^2 each
@@ -15,6 +11,7 @@ forward, and twice that backward (input and weight gradients).
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from pathlib import Path
 
@@ -27,7 +24,6 @@ from surfmnet.methods.training import (
     ShapeTensors,
     configs_from_workflow,
     describe_device,
-    flush_denormals,
     native_bf16,
     sample_batch,
 )
@@ -62,14 +58,11 @@ def main() -> None:
     parser.add_argument("--precision", nargs="+", default=["float32", "bf16"], choices=sorted(PRECISIONS))
     parser.add_argument("--compile", action="store_true", help="also time torch.compile of the network")
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
-    parser.add_argument("--keep-denormals", action="store_true", help="do not flush denormals to zero")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    if not args.keep_denormals:
-        flush_denormals()
     cpu = torch.device("cpu")
-    print(f"{describe_device(cpu)}; native bf16: {native_bf16(cpu)}; denormals "
-          f"{'kept' if args.keep_denormals else 'flushed to zero'}")
+    print(f"{describe_device(cpu)}; native bf16: {native_bf16(cpu)}; OMP_WAIT_POLICY "
+          f"{os.environ.get('OMP_WAIT_POLICY', 'unset')}")
     config = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
     preset = dict(config["presets"][args.preset], name=args.preset)
     cfg, tcfg = configs_from_workflow(config["model"], preset, 0, "shot", "cpu")

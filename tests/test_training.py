@@ -154,19 +154,12 @@ def test_auto_precision_is_bf16_only_where_the_hardware_has_it():
         resolve_precision("fp8", cpu)
 
 
-def test_training_flushes_denormals_and_records_the_resolved_precision(dataset, tmp_path, monkeypatch):
+def test_auto_precision_training_records_the_resolved_precision(dataset, tmp_path, monkeypatch):
     import surfmnet.methods.training as training
 
     root, caches, geodesics = dataset
-    tiny = torch.tensor([1e-40], dtype=torch.float32)
-    torch.set_flush_denormal(False)
-    assert float(tiny * 1.0) != 0.0  # denormals survive before training
     monkeypatch.setattr(training, "native_bf16", lambda device, cpuinfo=None: False)
-    try:
-        info = train([caches[f"shape_{i:03d}"] for i in range(3)], tmp_path / "m.pt", tmp_path / "log.csv",
-                     SurfmnetConfig(**MODEL), quick_config(n_steps=2, precision="auto"), progress=False)
-        assert float(tiny * 1.0) == 0.0  # flushed to zero from the training on
-    finally:
-        torch.set_flush_denormal(False)
+    info = train([caches[f"shape_{i:03d}"] for i in range(3)], tmp_path / "m.pt", tmp_path / "log.csv",
+                 SurfmnetConfig(**MODEL), quick_config(n_steps=2, precision="auto"), progress=False)
     assert info["precision"] == "float32"  # auto without native bf16
     assert load_model(tmp_path / "m.pt")[1]["extra"]["precision"] == "float32"

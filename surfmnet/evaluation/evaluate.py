@@ -32,7 +32,6 @@ from surfmnet.methods.names import parse_method
 from surfmnet.methods.training import (
     PRECISIONS,
     describe_device,
-    flush_denormals,
     load_model,
     pick_device,
     resolve_precision,
@@ -194,7 +193,6 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
     out_dir = Path(out_dir)
     (out_dir / "maps").mkdir(parents=True, exist_ok=True)
     dev = pick_device(device)
-    flush_denormals()
     state: dict[str, Any] = {}
     model = None
     if spec["model"] is not None:

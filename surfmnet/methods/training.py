@@ -142,13 +142,6 @@ def resolve_precision(requested: str, device: torch.device) -> str:
     return "bf16" if native_bf16(device) else "float32"
 
 
-def flush_denormals() -> None:
-    """Treat denormal floats as zero on the CPU: near-zero values (an identity-initialised residual
-    branch, vanishing gradients) otherwise take a slow microcode path on many x86 CPUs.
-    Results change only below float32's smallest normal number (1.2e-38)."""
-    torch.set_flush_denormal(True)
-
-
 def describe_device(device: torch.device) -> str:
     """Human-readable device: GPU name, or CPU model and the threads torch uses."""
     if device.type == "cuda":
@@ -381,7 +374,6 @@ def setup_training(cache_paths: Sequence[str | os.PathLike], model_config: Surfm
     if len(cache_paths) < 2:
         raise ValueError(f"training needs at least two shapes, got {len(cache_paths)}")
     device = pick_device(train_config.device)
-    flush_denormals()
     torch.manual_seed(train_config.seed)
     np.random.seed(train_config.seed)
     width = read_cache(cache_paths[0], names=[train_config.descriptor])[0][train_config.descriptor].shape[1]
