@@ -70,11 +70,9 @@ def prepare_mesh(mesh_path: str | os.PathLike, out_path: str | os.PathLike, *, d
 
 
 def _accepts_nonmanifold(laplacian: str) -> bool:
-    """Whether a mesh may keep non-manifold edges under the ``preprocess.laplacian`` choice."""
-    from surfmnet.geometry.spectral import LAPLACIAN_CHOICES
-
-    if laplacian not in LAPLACIAN_CHOICES:
-        raise ValueError(f"unknown Laplacian {laplacian!r}; use one of {LAPLACIAN_CHOICES}")
+    """Whether a mesh may keep non-manifold edges under the ``preprocess.laplacian`` choice (the
+    schema and :func:`surfmnet.geometry.spectral.resolve_laplacian` check the choice itself; no
+    import of the spectral module here, so editing it does not re-run this stage)."""
     return laplacian != "cotan"
 
 
