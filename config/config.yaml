@@ -172,15 +172,15 @@ datasets:
     models_from: faust_remeshed
     remesh: {target_vertices: 10000, style: anisotropic}
     split: {test: [80, 86]}
-  # cross-dataset settings (F_r -> S_r, S_r -> F_r): train on one dataset's shapes (sub = its train
-  # and val splits, all = every shape), test on the other's test pairs
+  # cross-dataset settings (F_r -> S_r, S_r -> F_r): the networks of one dataset (its `sub` and `all`
+  # models, every seed) evaluated on the other's test pairs; nothing is trained for these two
   scape_from_faust:
     path: data/scape_remeshed
-    train_from: faust_remeshed
+    models_from: faust_remeshed
     ground_truth: vts
-    split: {train: [0, 51], test: [51, 71]}
+    split: {test: [51, 71]}
   faust_from_scape:
     path: data/faust_remeshed
-    train_from: scape_remeshed
+    models_from: scape_remeshed
     ground_truth: vts
-    split: {train: [0, 80], test: [80, 100]}
+    split: {test: [80, 100]}

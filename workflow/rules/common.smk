@@ -1,3 +1,4 @@
+import os
 import re
 import sys
 from pathlib import Path
@@ -7,6 +8,11 @@ from snakemake.utils import min_version, validate
 min_version("8.0")
 
 validate(config, "../schemas/config.schema.yaml")  # the schema fills in every default
+
+# jobs inherit this environment: OpenMP threads that sleep when idle instead of spinning, so a
+# multi-threaded job beside another busy process does not stall (docs/design/workflow_stages.md);
+# a value the user exported wins
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 # the package lives next to workflow/; an editable install makes this a no-op. Only torch-free
 # modules are imported here: every Snakemake invocation (and every cluster job) parses this file.
