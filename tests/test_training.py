@@ -1,5 +1,6 @@
 """Training on the synthetic dataset: the loss and the geodesic error go down, runs are
-reproducible, interrupted training resumes exactly."""
+reproducible, interrupted training resumes exactly; the learning-rate schedule and the
+validation monitor (best model, early stopping)."""
 
 from __future__ import annotations
 
@@ -170,3 +171,120 @@ def test_training_flushes_denormals_and_records_the_resolved_precision(dataset, 
         torch.set_flush_denormal(False)
     assert info["precision"] == "float32"  # auto without native bf16
     assert load_model(tmp_path / "m.pt")[1]["extra"]["precision"] == "float32"
+
+
+def test_learning_rate_schedule_values():
+    from surfmnet.methods.training import learning_rate
+
+    lr, n, warm, floor = 1e-3, 110, 10, 0.01
+    cosine = dict(n_steps=n, lr=lr, schedule="cosine", warmup_steps=warm, min_fraction=floor)
+    assert learning_rate(0, **cosine) == 0.0
+    assert learning_rate(5, **cosine) == pytest.approx(lr / 2)
+    assert learning_rate(warm, **cosine) == pytest.approx(lr)  # end of the warm-up
+    assert learning_rate(warm + (n - warm) // 2, **cosine) == pytest.approx(lr * (floor + (1 - floor) / 2))
+    assert learning_rate(n, **cosine) == pytest.approx(lr * floor)
+    assert learning_rate(n + 50, **cosine) == pytest.approx(lr * floor)  # past the end: the floor
+    assert learning_rate(warm + 1, **cosine) > learning_rate(warm + 2, **cosine)
+    constant = dict(n_steps=n, lr=lr, schedule="constant")
+    assert all(learning_rate(k, **constant) == lr for k in (0, 1, 50, n))  # no warm-up: lr itself
+    assert learning_rate(3, **constant, warmup_steps=6) == pytest.approx(lr / 2)
+    assert learning_rate(6, **constant, warmup_steps=6) == lr == learning_rate(n, **constant, warmup_steps=6)
+    with pytest.raises(ValueError, match="lr_schedule"):
+        learning_rate(1, n, lr, schedule="step")
+    with pytest.raises(ValueError, match="lr_schedule"):
+        quick_config(lr_schedule="linear")
+
+
+def test_cosine_schedule_logs_a_decreasing_learning_rate(dataset, tmp_path):
+    _, caches, _ = dataset
+    paths = [caches[f"shape_{i:03d}"] for i in range(3)]
+    train(paths, tmp_path / "m.pt", tmp_path / "log.csv", SurfmnetConfig(**MODEL),
+          quick_config(n_steps=6, lr_schedule="cosine", lr_min_fraction=0.1), progress=False)
+    lr = np.genfromtxt(tmp_path / "log.csv", delimiter=",", names=True)["lr"]
+    assert len(lr) == 6 and np.all(np.diff(lr) < 0)
+    assert lr[-1] == pytest.approx(1e-4) and lr[0] > 0.9e-3
+    train(paths, tmp_path / "c.pt", tmp_path / "c.csv", SurfmnetConfig(**MODEL), quick_config(n_steps=3),
+          progress=False)
+    np.testing.assert_array_equal(np.genfromtxt(tmp_path / "c.csv", delimiter=",", names=True)["lr"], 1e-3)
+
+
+MONITOR = [f"shape_{i:03d}" for i in (3, 4, 5)]
+
+
+def test_monitor_logs_the_validation_loss_and_keeps_the_best_model(dataset, tmp_path):
+    _, caches, _ = dataset
+    paths = [caches[f"shape_{i:03d}"] for i in range(3)]
+    monitor = [caches[n] for n in MONITOR]
+    cfg = SurfmnetConfig(**MODEL)
+    info = train(paths, tmp_path / "m.pt", tmp_path / "log.csv", cfg, quick_config(n_steps=12, monitor_every=3),
+                 progress=False, monitor_paths=monitor, snapshot_dir=tmp_path / "snap", snapshot_every=3)
+    log = np.genfromtxt(tmp_path / "log.csv", delimiter=",", names=True)
+    evaluated = np.isfinite(log["val_total"])
+    np.testing.assert_array_equal(log["step"][evaluated], [3, 6, 9, 12])  # empty on the other steps
+    best = int(log["step"][evaluated][np.argmin(log["val_total"][evaluated])])
+    model, state = load_model(tmp_path / "m.pt")
+    assert info["best_step"] == state["extra"]["best_step"] == best == state["step"]
+    assert state["extra"]["best_val_total"] == pytest.approx(np.nanmin(log["val_total"]), rel=1e-5)
+    snapshot, _ = load_model(tmp_path / "snap" / f"step_{best:06d}.pt")
+    for (name, pa), pb in zip(model.state_dict().items(), snapshot.state_dict().values()):
+        assert torch.equal(pa, pb), name  # the written model is the best one, not the last
+    # the monitor draws nothing from the training stream: the same losses as an unmonitored run
+    train(paths, tmp_path / "u.pt", tmp_path / "u.csv", cfg, quick_config(n_steps=12), progress=False)
+    unmonitored = np.genfromtxt(tmp_path / "u.csv", delimiter=",", names=True)
+    np.testing.assert_array_equal(log["total"], unmonitored["total"])
+    assert "val_total" not in unmonitored.dtype.names and "best_step" not in load_model(tmp_path / "u.pt")[1]["extra"]
+    with pytest.raises(ValueError, match="two validation shapes"):
+        train(paths, tmp_path / "x.pt", tmp_path / "x.csv", cfg, quick_config(n_steps=2, monitor_every=1),
+              progress=False)
+
+
+def test_patience_stops_training_when_the_validation_loss_gets_worse(dataset, tmp_path, monkeypatch):
+    import surfmnet.methods.training as train_module
+
+    _, caches, _ = dataset
+    values = iter([3.0, 2.0, 2.5, 1.0])  # improves, improves, gets worse (patience 1: stop)
+    monkeypatch.setattr(train_module, "validation_loss", lambda model, batches, seed: next(values))
+    info = train([caches[f"shape_{i:03d}"] for i in range(3)], tmp_path / "m.pt", tmp_path / "log.csv",
+                 SurfmnetConfig(**MODEL), quick_config(n_steps=40, monitor_every=2, patience=1), progress=False,
+                 monitor_paths=[caches[n] for n in MONITOR])
+    log = np.genfromtxt(tmp_path / "log.csv", delimiter=",", names=True)
+    assert info["steps"] == 6 and len(log) == 6 and info["stopped_early"]
+    assert info["best_step"] == 4 and info["best_val_total"] == 2.0
+    assert load_model(tmp_path / "m.pt")[1]["step"] == 4
+
+
+def test_monitored_training_resumes_exactly(dataset, tmp_path, monkeypatch):
+    import surfmnet.methods.training as train_module
+
+    _, caches, _ = dataset
+    paths = [caches[f"shape_{i:03d}"] for i in range(3)]
+    kw = dict(progress=False, monitor_paths=[caches[n] for n in MONITOR])
+    cfg, schedule = SurfmnetConfig(**MODEL), quick_config(n_steps=25, monitor_every=4, lr_schedule="cosine",
+                                                          warmup_steps=5)
+    info_a = train(paths, tmp_path / "a.pt", tmp_path / "a.csv", cfg, schedule, **kw)
+
+    real = train_module.sample_batch
+    calls = {"n": 0}
+
+    def interrupted(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 17:
+            raise KeyboardInterrupt  # in the middle of step 17, after the checkpoint of step 10
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(train_module, "sample_batch", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train(paths, tmp_path / "b.pt", tmp_path / "b.csv", cfg, schedule, resume_path=tmp_path / "resume.pt", **kw)
+    (tmp_path / "b.csv").unlink()
+    monkeypatch.setattr(train_module, "sample_batch", real)
+    info_b = train(paths, tmp_path / "b.pt", tmp_path / "b.csv", cfg, schedule, resume_path=tmp_path / "resume.pt",
+                   **kw)
+
+    assert info_a["best_step"] == info_b["best_step"] and info_a["best_val_total"] == info_b["best_val_total"]
+    model_a, _ = load_model(tmp_path / "a.pt")
+    model_b, _ = load_model(tmp_path / "b.pt")
+    for (name, pa), pb in zip(model_a.state_dict().items(), model_b.state_dict().values()):
+        assert torch.equal(pa, pb), name
+    log_a, log_b = (np.genfromtxt(tmp_path / f"{t}.csv", delimiter=",", names=True) for t in ("a", "b"))
+    for column in ("step", "total", "lr", "val_total"):
+        np.testing.assert_array_equal(log_a[column], log_b[column])

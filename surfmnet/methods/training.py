@@ -7,12 +7,14 @@ from __future__ import annotations
 
 import csv
 import logging
+import math
 import os
 import re
 import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
+from itertools import combinations
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +34,11 @@ CHECKPOINT_VERSION = 1
 #: training precision -> autocast dtype of the descriptor network (``auto``: :func:`resolve_precision`)
 PRECISIONS = {"float32": None, "bf16": torch.bfloat16}
 PRECISION_CHOICES = ("auto", *PRECISIONS)
+LR_SCHEDULES = ("constant", "cosine")
+#: at most this many validation pairs are monitored (``TrainConfig.monitor_every``)
+MONITOR_PAIRS = 16
+#: the monitor's vertex samples come from a generator seeded with ``seed + MONITOR_SEED_OFFSET``
+MONITOR_SEED_OFFSET = 7919
 
 
 @dataclass
@@ -55,12 +62,29 @@ class TrainConfig:
     max_seconds: float | None = None
     #: every this many steps, log each weighted term's gradient norm w.r.t. the network (0: never)
     grad_norm_every: int = 0
+    #: ``constant``, or ``cosine``: decay to ``lr * lr_min_fraction`` at ``n_steps`` (:func:`learning_rate`)
+    lr_schedule: str = "constant"
+    #: linear warm-up of the learning rate from ~0 to ``lr`` over this many steps (0: none)
+    warmup_steps: int = 0
+    #: the cosine schedule's final learning rate, as a fraction of ``lr``
+    lr_min_fraction: float = 0.01
+    #: every this many steps, the unsupervised loss on fixed validation pairs (0: never; :class:`ValidationMonitor`)
+    monitor_every: int = 0
+    #: stop after this many validation evaluations without improvement (0: never stop early)
+    patience: int = 0
 
     def __post_init__(self) -> None:
         if self.precision not in PRECISION_CHOICES:
             raise ValueError(f"precision must be one of {PRECISION_CHOICES}, got {self.precision!r}")
         if self.n_samples < 0:
             raise ValueError(f"n_samples must be >= 0 (0: every vertex), got {self.n_samples}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
+        for name in ("warmup_steps", "monitor_every", "patience"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0.0 <= self.lr_min_fraction <= 1.0:
+            raise ValueError(f"lr_min_fraction must be in [0, 1], got {self.lr_min_fraction}")
 
 
 @dataclass
@@ -82,7 +106,7 @@ MODEL_KEYS = ("backbone", "n_blocks", "activation", "k_eig", "weights", "enabled
               "fmap_lambda", "fmap_mask", "coupling_weight", "coupling_tau", "coupling_samples")
 #: schedule fields of a preset (and of study overrides)
 SCHEDULE_KEYS = ("batch_size", "n_steps", "lr", "n_samples", "checkpoint_every", "precision", "max_seconds",
-                 "grad_norm_every")
+                 "grad_norm_every", "lr_schedule", "warmup_steps", "lr_min_fraction", "monitor_every", "patience")
 
 
 def configs_from_workflow(model: dict[str, Any], preset: dict[str, Any], seed: int, descriptor: str, device: str,
@@ -106,6 +130,39 @@ def configs_from_workflow(model: dict[str, Any], preset: dict[str, Any], seed: i
     train_config = TrainConfig(**schedule, seed=seed, descriptor=descriptor, device=device,
                                preset=preset.get("name", "custom"))
     return SurfmnetConfig(**fields), train_config
+
+
+def learning_rate(step: int, n_steps: int, lr: float, schedule: str = "constant", warmup_steps: int = 0,
+                  min_fraction: float = 0.01) -> float:
+    """The learning rate of optimisation step ``step`` (1..n_steps; 0: before the first).
+
+    Linear warm-up ``lr * step / warmup_steps`` up to ``step = warmup_steps``, then ``lr``
+    (``constant``) or a half cosine from ``lr`` down to ``lr * min_fraction`` at ``n_steps``
+    (``cosine``). Without warm-up, ``constant`` is ``lr`` at every step.
+
+    Parameters
+    ----------
+    step : int
+        The step the rate is for; the schedule is a function of the step alone, so a resumed run
+        follows it.
+    n_steps : int
+        The schedule's last step (``TrainConfig.n_steps``, also when a wall-clock budget ends the
+        run earlier).
+    lr, schedule, warmup_steps, min_fraction
+        As :class:`TrainConfig`'s ``lr``, ``lr_schedule``, ``warmup_steps``, ``lr_min_fraction``.
+
+    Returns
+    -------
+    float
+    """
+    if schedule not in LR_SCHEDULES:
+        raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {schedule!r}")
+    if warmup_steps and step < warmup_steps:
+        return lr * max(step, 0) / warmup_steps
+    if schedule == "constant":
+        return lr
+    progress = min(max((step - warmup_steps) / max(n_steps - warmup_steps, 1), 0.0), 1.0)
+    return lr * (min_fraction + (1.0 - min_fraction) * 0.5 * (1.0 + math.cos(math.pi * progress)))
 
 
 def pick_device(requested: str = "auto") -> torch.device:
@@ -232,11 +289,18 @@ def sample_batch(shapes: Sequence[ShapeTensors], batch_size: int, n_samples: int
     first = torch.randint(n_shapes, (batch_size,), generator=generator)
     # a uniform draw among the other shapes: offset in 1..n-1
     second = (first + torch.randint(1, n_shapes, (batch_size,), generator=generator)) % n_shapes
+    return pair_batch(shapes, first.tolist(), second.tolist(), n, generator, rotate=rotate)
+
+
+def pair_batch(shapes: Sequence[ShapeTensors], first: Sequence[int], second: Sequence[int], n: int,
+               generator: torch.Generator, rotate: bool = False) -> dict[str, Any]:
+    """The batch of pairs ``(shapes[first[b]], shapes[second[b]])``, ``n`` vertices sampled on each
+    shape (0: every vertex); see :func:`sample_batch` for the keys and shapes."""
     batch: dict[str, list[torch.Tensor]] = {}
     for side, picks in (("1", first), ("2", second)):
         for key in ("feats", "evecs", "mass", "evals", "sample_fraction"):
             batch[f"{key}_{side}"] = []
-        for i in picks.tolist():
+        for i in picks:
             s = shapes[i]
             if n:
                 evecs, mass, feats = subsample_vertices(n, s.evecs[None], s.mass[None], s.feats[None],
@@ -258,8 +322,8 @@ def sample_batch(shapes: Sequence[ShapeTensors], batch_size: int, n_samples: int
             R = random_rotations(feats.shape[0], generator).to(feats)
             stacked[f"feats_{side}"] = feats @ R.transpose(1, 2)
     if all(s.ops is not None for s in shapes):
-        stacked["ops_1"] = [shapes[i].ops for i in first.tolist()]
-        stacked["ops_2"] = [shapes[i].ops for i in second.tolist()]
+        stacked["ops_1"] = [shapes[i].ops for i in first]
+        stacked["ops_2"] = [shapes[i].ops for i in second]
     return stacked
 
 
@@ -399,13 +463,59 @@ def setup_training(cache_paths: Sequence[str | os.PathLike], model_config: Surfm
     return model, shapes, optimizer, generator, device
 
 
+@dataclass
+class ValidationMonitor:
+    """Early stopping on an unsupervised validation loss, and the best weights so far.
+
+    :func:`run_steps` calls ``evaluate()`` (a float, lower is better; it must not draw from the
+    training generator) every ``every`` steps and at ``n_steps``, logs it as ``val_total``, keeps
+    a copy of the weights with the lowest value (``best_step``, ``best_value``, ``best_state``)
+    and stops after ``patience`` evaluations in a row without improvement (0: never). The rolling
+    checkpoint carries this state (:meth:`state`), so a resumed run keeps the same best model.
+    """
+
+    evaluate: Callable[[], float]
+    every: int
+    patience: int = 0
+    best_step: int = 0
+    best_value: float = math.inf
+    bad: int = 0  # evaluations in a row without improvement
+    best_state: dict[str, torch.Tensor] | None = None
+    stopped: bool = False  # True when patience ended the run
+
+    def due(self, step: int, n_steps: int) -> bool:
+        return step % self.every == 0 or step == n_steps
+
+    def update(self, step: int, value: float, model: torch.nn.Module) -> bool:
+        """Record the evaluation of ``step``; True when patience runs out (stop)."""
+        if value < self.best_value:
+            self.best_step, self.best_value, self.bad = step, value, 0
+            self.best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        else:
+            self.bad += 1
+        self.stopped = bool(self.patience) and self.bad >= self.patience
+        return self.stopped
+
+    def state(self) -> dict[str, Any]:
+        return {"best_step": self.best_step, "best_value": self.best_value, "bad": self.bad,
+                "best_state": self.best_state}
+
+    def restore(self, saved: dict[str, Any]) -> None:
+        self.best_step, self.best_value = int(saved["best_step"]), float(saved["best_value"])
+        self.bad, self.best_state = int(saved["bad"]), saved["best_state"]
+
+
 def run_steps(step_loss: Callable[[int], dict[str, torch.Tensor]], model: SURFMNet, optimizer: torch.optim.Optimizer,
               generator: torch.Generator, train_config: TrainConfig, log_csv: str | os.PathLike,
               columns: Sequence[str], objective: str, resume_path: str | os.PathLike | None = None,
               checkpoint_extra: dict[str, Any] | None = None, progress: bool = True, desc: str = "train",
               snapshot_dir: str | os.PathLike | None = None, snapshot_every: int = 0,
-              snapshot_seconds: float = 0.0) -> tuple[dict[str, float], int, int]:
+              snapshot_seconds: float = 0.0, monitor: ValidationMonitor | None = None,
+              ) -> tuple[dict[str, float], int, int]:
     """The resumable optimisation loop shared by SURFMNet and FMNet training.
+
+    Each step's learning rate follows :func:`learning_rate` (of the step: a resumed run follows
+    the schedule; the schedule runs to ``n_steps`` even when ``max_seconds`` ends the run first).
 
     Parameters
     ----------
@@ -420,12 +530,20 @@ def run_steps(step_loss: Callable[[int], dict[str, torch.Tensor]], model: SURFMN
     snapshot_dir, snapshot_every : also keep ``snapshot_dir/step_<n>.pt`` every ``snapshot_every`` steps
     snapshot_seconds : also keep a snapshot each time this many more seconds of training have passed
         (convergence against wall-clock time); each snapshot's ``extra`` holds its ``seconds``
+    monitor : validation loss every ``monitor.every`` steps (column ``val_total``, empty on other
+        steps), the best weights, and early stopping (:class:`ValidationMonitor`); updated in place
 
     Returns
     -------
     last : dict name -> float, the last step's logged values
     start : the step the loop resumed from (0: from scratch)
-    end : the last step run (``n_steps``, or earlier when the wall-clock budget ran out)
+    end : the last step run (``n_steps``, or earlier when the wall-clock budget or the monitor's
+        patience ran out)
+
+    Notes
+    -----
+    The log's columns are step, seconds, ``columns``, ``lr`` (the step's learning rate) and, with a
+    ``monitor``, ``val_total``.
     """
     log_csv = Path(log_csv)
     start, saved = 0, {}
@@ -436,9 +554,12 @@ def run_steps(step_loss: Callable[[int], dict[str, torch.Tensor]], model: SURFMN
     # the whole log so far, carried by each rolling checkpoint (older checkpoints: the file's rows)
     rows = [list(r) for r in saved.get("rows", [])] or (log_rows_up_to(log_csv, start) if start else [])
     elapsed = float(saved.get("elapsed", 0.0))
+    if monitor is not None and saved.get("monitor"):
+        monitor.restore(saved["monitor"])
+    header = ["step", "seconds", *columns, "lr", *(["val_total"] if monitor is not None else [])]
     log_csv.parent.mkdir(parents=True, exist_ok=True)
     with open(log_csv, "w", newline="") as fh:
-        csv.writer(fh).writerows([["step", "seconds", *columns], *rows])
+        csv.writer(fh).writerows([header, *rows])
 
     logger.info("%s: steps %d..%d", desc, start + 1, train_config.n_steps)
     model.train()
@@ -454,6 +575,10 @@ def run_steps(step_loss: Callable[[int], dict[str, torch.Tensor]], model: SURFMN
     with open(log_csv, "a", newline="") as fh:
         writer = csv.writer(fh)
         for step in range(start + 1, train_config.n_steps + 1):
+            lr = learning_rate(step, train_config.n_steps, train_config.lr, train_config.lr_schedule,
+                               train_config.warmup_steps, train_config.lr_min_fraction)
+            for group in optimizer.param_groups:
+                group["lr"] = lr
             out = step_loss(step)
             optimizer.zero_grad(set_to_none=True)
             out[objective].backward()
@@ -461,8 +586,16 @@ def run_steps(step_loss: Callable[[int], dict[str, torch.Tensor]], model: SURFMN
             last = {k: float(out[k].detach()) for k in columns if k in out}
             if not np.isfinite(last[objective]):
                 raise FloatingPointError(f"{desc} diverged at step {step}: loss {last}")
+            stop = False
+            val = ""
+            if monitor is not None and monitor.due(step, train_config.n_steps):
+                value = float(monitor.evaluate())
+                model.train()
+                stop = monitor.update(step, value, model)
+                val = f"{value:.6g}"
             rows.append([str(step), f"{time.perf_counter() - t0:.3f}",
-                         *(f"{last[k]:.6g}" if k in last else "" for k in columns)])
+                         *(f"{last[k]:.6g}" if k in last else "" for k in columns), f"{lr:.6g}",
+                         *([val] if monitor is not None else [])])
             writer.writerow(rows[-1])
             if step % 10 == 0:
                 fh.flush()  # the log is readable while training runs
@@ -471,8 +604,11 @@ def run_steps(step_loss: Callable[[int], dict[str, torch.Tensor]], model: SURFMN
                 bar.set_postfix({k: f"{v:.3g}" for k, v in last.items()}, refresh=False)
             if resume is not None and (step % train_config.checkpoint_every == 0 or step == train_config.n_steps):
                 fh.flush()
+                log_state: dict[str, Any] = {"rows": rows, "elapsed": time.perf_counter() - t0}
+                if monitor is not None:
+                    log_state["monitor"] = monitor.state()
                 save_checkpoint(resume, model, optimizer, step, train_config, generator, extra=checkpoint_extra,
-                                training_log={"rows": rows, "elapsed": time.perf_counter() - t0})
+                                training_log=log_state)
             now = time.perf_counter() - t0
             by_steps = snapshot_every and step % snapshot_every == 0
             by_time = snapshot_seconds and now >= next_snapshot
@@ -485,6 +621,10 @@ def run_steps(step_loss: Callable[[int], dict[str, torch.Tensor]], model: SURFMN
                 logger.info("%s: wall-clock budget of %.0f s reached at step %d", desc, train_config.max_seconds,
                             step)
                 break
+            if stop:
+                logger.info("%s: no validation improvement in %d evaluations, stopping at step %d (best: step %d)",
+                            desc, monitor.patience, step, monitor.best_step)
+                break
     if bar is not None:
         bar.close()
     return last, start, step
@@ -494,24 +634,37 @@ def train(cache_paths: Sequence[str | os.PathLike], model_out: str | os.PathLike
           model_config: SurfmnetConfig, train_config: TrainConfig, resume_path: str | os.PathLike | None = None,
           progress: bool = True, snapshot_dir: str | os.PathLike | None = None,
           snapshot_every: int = 0, snapshot_seconds: float = 0.0,
-          operator_paths: Sequence[str | os.PathLike] | None = None) -> dict[str, Any]:
+          operator_paths: Sequence[str | os.PathLike] | None = None,
+          monitor_paths: Sequence[str | os.PathLike] | None = None,
+          monitor_operator_paths: Sequence[str | os.PathLike] | None = None) -> dict[str, Any]:
     """Train SURFMNet (either backbone) without ground truth and write the final checkpoint.
+
+    With ``train_config.monitor_every > 0``, the model's own unsupervised loss on fixed pairs of
+    the ``monitor_paths`` shapes (:func:`monitor_batches`) is evaluated every ``monitor_every``
+    steps, and the written model is the one with the lowest such loss (not the last), whether the
+    run ends at ``n_steps``, at ``max_seconds`` or when ``patience`` runs out.
 
     Parameters
     ----------
     cache_paths : per-shape caches to optimise on (at least two)
     model_out : final checkpoint
-    log_csv : one row per step: step, seconds, total, each enabled raw term, each weighted term and,
-        every ``train_config.grad_norm_every`` steps, each weighted term's gradient norm
+    log_csv : one row per step: step, seconds, total, each enabled raw term, each weighted term,
+        every ``train_config.grad_norm_every`` steps each weighted term's gradient norm, the
+        learning rate ``lr`` and, with monitoring, ``val_total`` (empty between evaluations)
     resume_path : rolling checkpoint; if present and compatible, training resumes from it
     snapshot_dir, snapshot_every, snapshot_seconds : also keep ``snapshot_dir/step_<n>.pt`` every
         ``snapshot_every`` steps (the loss/error correlation study) or every ``snapshot_seconds`` of
         training (the training study's convergence curves)
     operator_paths : the diffusion backbone's operator files, one per cache
+    monitor_paths : caches of the validation shapes (at least two; needed when monitoring)
+    monitor_operator_paths : their operator files (the diffusion backbone)
 
     Returns
     -------
-    dict with ``seconds``, ``seconds_per_step``, ``final`` (last terms), ``device``.
+    dict with ``seconds``, ``seconds_per_step``, ``steps`` (steps run), ``final`` (last terms),
+    ``device``; with monitoring also ``best_step``, ``best_val_total`` and ``stopped_early``
+    (patience ran out). It is also the written checkpoint's ``extra``; that checkpoint's ``step``
+    is ``best_step`` with monitoring (the step of its weights), else the last step.
     """
     model, shapes, optimizer, generator, device = setup_training(cache_paths, model_config, train_config,
                                                                  operator_paths)
@@ -532,20 +685,75 @@ def train(cache_paths: Sequence[str | os.PathLike], model_out: str | os.PathLike
             out.update(term_gradient_norms(model.net, out, terms))
         return out
 
+    monitor = None
+    if train_config.monitor_every:
+        if not monitor_paths or len(monitor_paths) < 2:
+            raise ValueError(f"monitor_every = {train_config.monitor_every} needs at least two validation shapes "
+                             f"(monitor_paths), got {len(monitor_paths or [])}")
+        if diffusion := model.config.backbone == "diffusion":
+            if monitor_operator_paths is None:
+                raise ValueError("the diffusion backbone needs the validation shapes' operators (monitor_operator_paths)")
+        val_shapes = load_shapes(monitor_paths, model.config.k_eig, train_config.descriptor, model.config.in_dim,
+                                 device, operator_paths=monitor_operator_paths if diffusion else None,
+                                 diffusion_k=model.config.diffusion_k if diffusion else 0)
+        batches = monitor_batches(val_shapes, train_config.batch_size, train_config.n_samples,
+                                  train_config.seed + MONITOR_SEED_OFFSET, rotate=rotate)
+        monitor = ValidationMonitor(lambda: validation_loss(model, batches, train_config.seed + MONITOR_SEED_OFFSET),
+                                    train_config.monitor_every, train_config.patience)
+        logger.info("monitoring the loss on %d validation pairs of %d shapes every %d steps",
+                    sum(len(b["mass_1"]) for b in batches), len(val_shapes), train_config.monitor_every)
+
     t0 = time.perf_counter()
     last, start, end = run_steps(step_loss, model, optimizer, generator, train_config, log_csv,
                                  ["total", *terms, *weighted, *grad_columns], "total", resume_path=resume_path,
                                  progress=progress, desc="train", snapshot_dir=snapshot_dir,
-                                 snapshot_every=snapshot_every, snapshot_seconds=snapshot_seconds)
+                                 snapshot_every=snapshot_every, snapshot_seconds=snapshot_seconds, monitor=monitor)
     seconds = time.perf_counter() - t0
     done = end - start
     info = {"seconds": seconds, "seconds_per_step": seconds / max(done, 1), "steps": end, "final": last,
             "device": str(device), "device_name": describe_device(device), "precision": precision,
             "n_shapes": len(shapes), "shapes": [s.name for s in shapes],
             "preprocess": shapes[0].params, "descriptor": train_config.descriptor}
-    save_checkpoint(model_out, model, None, end, train_config, extra=info)
+    saved_step = end
+    if monitor is not None and monitor.best_state is not None:
+        model.load_state_dict(monitor.best_state)  # the best model by validation loss, not the last
+        info.update(best_step=monitor.best_step, best_val_total=monitor.best_value, stopped_early=monitor.stopped)
+        saved_step = monitor.best_step
+        logger.info("best validation loss %.6g at step %d of %d", monitor.best_value, monitor.best_step, end)
+    save_checkpoint(model_out, model, None, saved_step, train_config, extra=info)
     logger.info("trained %d steps in %.1fs (%.3fs/step), final %s", done, seconds, info["seconds_per_step"], last)
     return info
+
+
+def monitor_batches(shapes: Sequence[ShapeTensors], batch_size: int, n_samples: int, seed: int,
+                    rotate: bool = False, max_pairs: int = MONITOR_PAIRS) -> list[dict[str, Any]]:
+    """Fixed validation batches: unordered pairs of ``shapes`` (all of them, or ``max_pairs``
+    spread evenly over them in name order), ``batch_size`` pairs a batch, each shape's vertex
+    sample (and rotation) drawn once, from a generator seeded with ``seed``, never from the
+    training's stream.
+    """
+    pairs = list(combinations(range(len(shapes)), 2))
+    if len(pairs) > max_pairs:
+        pairs = [pairs[i] for i in np.unique(np.linspace(0, len(pairs) - 1, max_pairs).round().astype(int))]
+    n = min(n_samples, min(len(s.mass) for s in shapes)) if n_samples else 0
+    generator = torch.Generator().manual_seed(seed)
+    return [pair_batch(shapes, [a for a, _ in chunk], [b for _, b in chunk], n, generator, rotate=rotate)
+            for chunk in (pairs[i:i + batch_size] for i in range(0, len(pairs), batch_size))]
+
+
+def validation_loss(model: SURFMNet, batches: Sequence[dict[str, Any]], seed: int) -> float:
+    """The mean over pairs of ``model.loss``'s ``total`` on fixed ``batches``, in eval mode without
+    gradients (E4's channel choice from a generator seeded with ``seed`` at each call, so two
+    calls on the same weights agree). Leaves the model in eval mode."""
+    model.eval()
+    generator = torch.Generator().manual_seed(seed)
+    total, count = 0.0, 0
+    with torch.no_grad():
+        for batch in batches:
+            pairs = len(batch["mass_1"])
+            total += float(model.loss(batch, generator=generator)["total"]) * pairs
+            count += pairs
+    return total / count
 
 
 def term_gradient_norms(net: torch.nn.Module, out: dict[str, torch.Tensor],
