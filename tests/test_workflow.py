@@ -318,6 +318,24 @@ def test_studies_select_on_validation_pairs_and_never_read_a_test_shape(tmp_path
     assert sum("cache/synthetic/shape_00" in f for f in final["train"]) == 5
 
 
+def test_a_monitoring_preset_reads_the_validation_caches_and_others_do_not(tmp_path):
+    config = small_config()
+    config["datasets"]["synthetic"]["generator"]["n_shapes"] = 7
+    config["datasets"]["synthetic"]["split"] = {"train": [0, 3], "val": [3, 5], "test": [5, 7]}
+    target = "results/models/synthetic/seed0/surfmnet_all.pt"
+    project = make_project(tmp_path, config)
+    plain = planned_inputs(snakemake(project, "-n", target).stdout)["train"]
+    config["presets"]["smoke"]["monitor_every"] = 5
+    (project / "config" / "config.yaml").write_text(yaml.safe_dump(config))
+    monitored = planned_inputs(snakemake(project, "-n", target).stdout)["train"]
+    assert sorted(monitored) == sorted([*plain, "results/cache/synthetic/shape_003.h5",
+                                        "results/cache/synthetic/shape_004.h5"])
+    del config["datasets"]["synthetic"]["split"]["val"]
+    (project / "config" / "config.yaml").write_text(yaml.safe_dump(config))
+    proc = snakemake(project, "-n", target, check=False)
+    assert proc.returncode != 0 and "datasets.synthetic.split.val" in proc.stdout + proc.stderr
+
+
 def test_studies_without_a_validation_split_name_the_key(tmp_path):
     project = make_project(tmp_path)  # small_config: train and test only
     proc = snakemake(project, "-n", "results/studies/synthetic/ablation.md", check=False)

@@ -100,6 +100,36 @@ def training_operators(wildcards, setting):
     return operator_files(source.name, source.shapes_for(setting))
 
 
+def monitored_shapes(wildcards, schedule):
+    """(dataset, validation shapes) whose unsupervised loss a training run with this schedule monitors
+    (its `monitor_every`), from the dataset the networks train on; None when the schedule does not monitor."""
+    if not schedule.get("monitor_every"):
+        return None
+    ds = dataset_of(wildcards)
+    source = DATASETS[ds.train_from] if ds.train_from else ds
+    if len(source.val) < 2:
+        raise ValueError(
+            f"preset {schedule.get('name')!r} sets monitor_every, which needs at least two validation shapes of "
+            f"dataset {source.name!r}; set datasets.{source.name}.split.val (or monitor_every: 0)"
+        )
+    return source.name, list(source.val)
+
+
+def monitor_caches(wildcards, schedule):
+    """Caches of the monitored validation shapes (monitored_shapes); none without monitoring."""
+    chosen = monitored_shapes(wildcards, schedule)
+    return cache_files(*chosen) if chosen else []
+
+
+def monitor_operators(wildcards, schedule, model=None):
+    """DiffusionNet operator files of the monitored validation shapes; none without monitoring or when
+    the backbone (the schedule's, else `model`'s; None: the diffusion methods) is not diffusion."""
+    if model is not None and schedule.get("backbone", model["backbone"]) != "diffusion":
+        return []
+    chosen = monitored_shapes(wildcards, schedule)
+    return operator_files(*chosen) if chosen else []
+
+
 def operator_files(dataset, shapes):
     return [f"results/operators/{dataset}/{s}.h5" for s in shapes]
 

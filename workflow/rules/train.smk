@@ -1,12 +1,16 @@
 # Unsupervised training: `sub` optimises on the train split, `all` on every shape.
 # Neither reads ground truth. `train_diffusion`: the same losses on DiffusionNet features. One model per seed of
-# `train.seeds` (results/models/<d>/seed<s>/); an interrupted run resumes from its folder's resume_<model>.pt
+# `train.seeds` (results/models/<d>/seed<s>/); an interrupted run resumes from its folder's resume_<model>.pt.
+# A preset with `monitor_every` also reads the validation shapes' caches (`monitor`, none otherwise) and keeps
+# the model with the lowest unsupervised validation loss
 
 
 rule train:
     input:
         caches=lambda w: training_caches(w, w.setting),
         operators=surfmnet_operators,
+        monitor=lambda w: monitor_caches(w, preset(w)),
+        monitor_operators=lambda w: monitor_operators(w, preset(w), config["model"]),
     output:
         model="results/models/{dataset}/seed{seed}/surfmnet_{setting}.pt",
         log_csv="results/models/{dataset}/seed{seed}/surfmnet_{setting}.csv",
@@ -35,6 +39,8 @@ use rule train as train_diffusion with:
     input:
         caches=lambda w: training_caches(w, w.setting),
         operators=lambda w: training_operators(w, w.setting),
+        monitor=lambda w: monitor_caches(w, diffusion_preset(w)),
+        monitor_operators=lambda w: monitor_operators(w, diffusion_preset(w)),
     output:
         model="results/models/{dataset}/seed{seed}/diffusion_{setting}.pt",
         log_csv="results/models/{dataset}/seed{seed}/diffusion_{setting}.csv",

@@ -190,6 +190,40 @@ properties:
           minimum: 0
           default: 50
           description: steps between logged gradient norms of each weighted term (0 - never)
+        lr_schedule:
+          enum: [constant, cosine]
+          default: constant
+          description: >-
+            learning rate per step - constant, or cosine - a half cosine from lr down to lr * lr_min_fraction at
+            n_steps (the schedule follows n_steps also when max_seconds ends the run first); logged as the
+            training log's lr column
+        warmup_steps:
+          type: integer
+          minimum: 0
+          default: 0
+          description: linear warm-up of the learning rate from ~0 to lr over this many steps, before either schedule (0 - none)
+        lr_min_fraction:
+          type: number
+          minimum: 0
+          maximum: 1
+          default: 0.01
+          description: the cosine schedule's final learning rate as a fraction of lr
+        monitor_every:
+          type: integer
+          minimum: 0
+          default: 0
+          description: >-
+            every this many steps (and at n_steps), the unsupervised loss (no ground truth) on fixed pairs of the
+            dataset's validation shapes (split.val, at least two; up to 16 pairs, each with one fixed vertex sample),
+            logged as val_total; the written model is then the one with the lowest val_total, not the last
+            (0 - never; the last model)
+        patience:
+          type: integer
+          minimum: 0
+          default: 0
+          description: >-
+            with monitor_every, stop after this many evaluations in a row without a lower val_total (0 - never stop
+            early; max_seconds stays the hard cap either way)
         n_blocks: {$ref: "#/$defs/model_fields/n_blocks"}
         activation: {$ref: "#/$defs/model_fields/activation"}
         k_eig: {$ref: "#/$defs/model_fields/k_eig"}

@@ -17,7 +17,9 @@ snapshot_dir = snakemake.output.get("snapshots")
 if snapshot_dir:
     Path(snapshot_dir).mkdir(parents=True, exist_ok=True)
 operators = list(snakemake.input.get("operators", None) or []) or None  # the diffusion backbone's
+monitor = list(snakemake.input.get("monitor", None) or []) or None  # validation shapes (monitor_every)
+monitor_operators = list(snakemake.input.get("monitor_operators", None) or []) or None
 run_rule(snakemake, train, list(snakemake.input.caches), snakemake.output.model, snakemake.output.log_csv,
          model_config, train_config, resume_path=p.resume, snapshot_dir=snapshot_dir,
          snapshot_every=snapshots.get("every", 0), snapshot_seconds=snapshots.get("seconds", 0.0),
-         operator_paths=operators)
+         operator_paths=operators, monitor_paths=monitor, monitor_operator_paths=monitor_operators)
