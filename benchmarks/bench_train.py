@@ -4,6 +4,10 @@ network, against this machine's own matrix-multiply FLOP/s for the same dtype, m
     python benchmarks/bench_train.py [--preset cpu] [--steps 20] [--precision float32 bf16] [--compile]
                                      [--keep-denormals]
 
+Also prints the preset's total steps; with ``monitor_every`` (early stopping on a validation
+loss) the steps a real training runs depend on the data: its checkpoint's ``best_step`` (and the
+log's last step) tell.
+
 ``--keep-denormals`` times the steps without the training's flush of denormal floats to zero
 (:func:`surfmnet.methods.training.flush_denormals`), to measure what the flush buys on this CPU.
 
@@ -81,6 +85,13 @@ def main() -> None:
     flops_net = 3 * cfg.n_blocks * 2 * (2 * N * D * D)
     print(f"threads {torch.get_num_threads()}, preset {args.preset}: batch {B} pairs x {n or V} vertices, "
           f"K={cfg.k_eig}, D={D}, activation {cfg.activation}")
+    budget = f", at most {tcfg.max_seconds:g} s of wall-clock" if tcfg.max_seconds is not None else ""
+    print(f"preset {args.preset}: {tcfg.n_steps} steps in total{budget}, learning rate {tcfg.lr_schedule}"
+          f"{f' after {tcfg.warmup_steps} warm-up steps' if tcfg.warmup_steps else ''}")
+    if tcfg.monitor_every:
+        print(f"validation loss every {tcfg.monitor_every} steps (patience {tcfg.patience or 'none'}): the stopping "
+              f"point is data-dependent, measured by a real training's best_step (the written model's step) and "
+              f"the last step of its log; the totals below assume all {tcfg.n_steps} steps")
     variants = [(p, False) for p in args.precision] + ([(p, True) for p in args.precision] if args.compile else [])
     for precision, compiled in variants:
         model = SURFMNet(cfg)

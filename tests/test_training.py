@@ -159,8 +159,8 @@ def test_training_flushes_denormals_and_records_the_resolved_precision(dataset, 
     import surfmnet.methods.training as training
 
     root, caches, geodesics = dataset
-    tiny = torch.tensor([1e-40], dtype=torch.float32)
-    torch.set_flush_denormal(False)
+    torch.set_flush_denormal(False)  # an earlier training in this process flushed denormals
+    tiny = torch.tensor([1e-40], dtype=torch.float32)  # made after the reset: a flushed run would store 0
     assert float(tiny * 1.0) != 0.0  # denormals survive before training
     monkeypatch.setattr(training, "native_bf16", lambda device, cpuinfo=None: False)
     try:
@@ -205,13 +205,13 @@ def test_cosine_schedule_logs_a_decreasing_learning_rate(dataset, tmp_path):
     assert lr[-1] == pytest.approx(1e-4) and lr[0] > 0.9e-3
     train(paths, tmp_path / "c.pt", tmp_path / "c.csv", SurfmnetConfig(**MODEL), quick_config(n_steps=3),
           progress=False)
-    np.testing.assert_array_equal(np.genfromtxt(tmp_path / "c.csv", delimiter=",", names=True)["lr"], 1e-3)
+    assert "lr" not in np.genfromtxt(tmp_path / "c.csv", delimiter=",", names=True).dtype.names  # default columns
 
 
 MONITOR = [f"shape_{i:03d}" for i in (3, 4, 5)]
 
 
-def test_monitor_logs_the_validation_loss_and_keeps_the_best_model(dataset, tmp_path):
+def test_monitor_logs_the_validation_loss_and_keeps_the_best_model(dataset, tmp_path, monkeypatch):
     _, caches, _ = dataset
     paths = [caches[f"shape_{i:03d}"] for i in range(3)]
     monitor = [caches[n] for n in MONITOR]
@@ -228,6 +228,16 @@ def test_monitor_logs_the_validation_loss_and_keeps_the_best_model(dataset, tmp_
     snapshot, _ = load_model(tmp_path / "snap" / f"step_{best:06d}.pt")
     for (name, pa), pb in zip(model.state_dict().items(), snapshot.state_dict().values()):
         assert torch.equal(pa, pb), name  # the written model is the best one, not the last
+    from matplotlib.figure import Figure
+
+    from surfmnet.evaluation.report import plot_training_balance
+
+    drawn = {}
+    monkeypatch.setattr(Figure, "savefig", lambda fig, path: drawn.update(fig=fig))
+    assert plot_training_balance(tmp_path / "balance.png", tmp_path / "log.csv", "m")
+    val_line = [ln for ln in drawn["fig"].axes[0].lines if ln.get_label() == "validation loss"]
+    assert len(val_line) == 1 and val_line[0].get_linestyle() == "--"
+    np.testing.assert_array_equal(val_line[0].get_xdata(), [3, 6, 9, 12])
     # the monitor draws nothing from the training stream: the same losses as an unmonitored run
     train(paths, tmp_path / "u.pt", tmp_path / "u.csv", cfg, quick_config(n_steps=12), progress=False)
     unmonitored = np.genfromtxt(tmp_path / "u.csv", delimiter=",", names=True)

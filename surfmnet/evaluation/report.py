@@ -196,7 +196,8 @@ def plot_training_balance(path: str | os.PathLike, log_csv: str | os.PathLike, t
     """Each weighted loss term, and its gradient norm w.r.t. the network, against the step.
 
     Two log-scale panels from a training log (:func:`surfmnet.methods.training.train`): a user sees which term
-    steers. Returns False (nothing written) for a log without weighted terms (e.g. FMNet's).
+    steers. A log with a ``val_total`` column (validation monitoring) also shows that loss, dashed, on the
+    value panel. Returns False (nothing written) for a log without weighted terms (e.g. FMNet's).
     """
     from matplotlib.figure import Figure
 
@@ -216,6 +217,10 @@ def plot_training_balance(path: str | os.PathLike, log_csv: str | os.PathLike, t
             g = np.atleast_1d(log[grad])
             keep = np.isfinite(g)
             ax_grad.plot(steps[keep], g[keep], "o-", ms=2.5, lw=1.0, color=f"C{i}", label=f"|d(w·{term})/dθ|")
+    if "val_total" in names:
+        val = np.atleast_1d(log["val_total"])
+        keep = np.isfinite(val)
+        ax_value.plot(steps[keep], val[keep], "--", marker="o", ms=2.5, lw=1.2, color="k", label="validation loss")
     for ax, label in ((ax_value, "weighted term"), (ax_grad, "gradient norm w.r.t. the network")):
         ax.set_yscale("log")
         ax.set_xlabel("step")

@@ -542,8 +542,8 @@ def run_steps(step_loss: Callable[[int], dict[str, torch.Tensor]], model: SURFMN
 
     Notes
     -----
-    The log's columns are step, seconds, ``columns``, ``lr`` (the step's learning rate) and, with a
-    ``monitor``, ``val_total``.
+    The log's columns are step, seconds, ``columns``, ``lr`` (the step's learning rate; only with
+    a schedule or a warm-up, where it varies) and, with a ``monitor``, ``val_total``.
     """
     log_csv = Path(log_csv)
     start, saved = 0, {}
@@ -556,7 +556,9 @@ def run_steps(step_loss: Callable[[int], dict[str, torch.Tensor]], model: SURFMN
     elapsed = float(saved.get("elapsed", 0.0))
     if monitor is not None and saved.get("monitor"):
         monitor.restore(saved["monitor"])
-    header = ["step", "seconds", *columns, "lr", *(["val_total"] if monitor is not None else [])]
+    # the learning rate is logged when it varies (a schedule or a warm-up): default logs keep their columns
+    log_lr = train_config.lr_schedule != "constant" or train_config.warmup_steps > 0
+    header = ["step", "seconds", *columns, *(["lr"] if log_lr else []), *(["val_total"] if monitor is not None else [])]
     log_csv.parent.mkdir(parents=True, exist_ok=True)
     with open(log_csv, "w", newline="") as fh:
         csv.writer(fh).writerows([header, *rows])
@@ -594,8 +596,8 @@ def run_steps(step_loss: Callable[[int], dict[str, torch.Tensor]], model: SURFMN
                 stop = monitor.update(step, value, model)
                 val = f"{value:.6g}"
             rows.append([str(step), f"{time.perf_counter() - t0:.3f}",
-                         *(f"{last[k]:.6g}" if k in last else "" for k in columns), f"{lr:.6g}",
-                         *([val] if monitor is not None else [])])
+                         *(f"{last[k]:.6g}" if k in last else "" for k in columns),
+                         *([f"{lr:.6g}"] if log_lr else []), *([val] if monitor is not None else [])])
             writer.writerow(rows[-1])
             if step % 10 == 0:
                 fh.flush()  # the log is readable while training runs
@@ -649,8 +651,9 @@ def train(cache_paths: Sequence[str | os.PathLike], model_out: str | os.PathLike
     cache_paths : per-shape caches to optimise on (at least two)
     model_out : final checkpoint
     log_csv : one row per step: step, seconds, total, each enabled raw term, each weighted term,
-        every ``train_config.grad_norm_every`` steps each weighted term's gradient norm, the
-        learning rate ``lr`` and, with monitoring, ``val_total`` (empty between evaluations)
+        every ``train_config.grad_norm_every`` steps each weighted term's gradient norm, with a
+        schedule or warm-up the learning rate ``lr``, and with monitoring ``val_total`` (empty
+        between evaluations)
     resume_path : rolling checkpoint; if present and compatible, training resumes from it
     snapshot_dir, snapshot_every, snapshot_seconds : also keep ``snapshot_dir/step_<n>.pt`` every
         ``snapshot_every`` steps (the loss/error correlation study) or every ``snapshot_seconds`` of

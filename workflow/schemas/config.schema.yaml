@@ -195,8 +195,8 @@ properties:
           default: constant
           description: >-
             learning rate per step - constant, or cosine - a half cosine from lr down to lr * lr_min_fraction at
-            n_steps (the schedule follows n_steps also when max_seconds ends the run first); logged as the
-            training log's lr column
+            n_steps (the schedule follows n_steps also when max_seconds ends the run first); with a schedule
+            or a warm-up, logged as the training log's lr column
         warmup_steps:
           type: integer
           minimum: 0
