@@ -74,13 +74,15 @@ diffusion:
 
 evaluate:
   # opt-in (seconds per pair on a CPU, see the README): `_zo` (ZoomOut), the baselines fmap_basic,
-  # fmap_ours_opt_sub, fmap_ours_opt_all, fmnet; `_icp`/`_zo` of any base
+  # fmap_ours_opt_sub, fmap_ours_opt_all, fmnet; `_icp`/`_zo` of any base; `_tta` (test-time
+  # adaptation, before any refinement: surfmnet_sub_tta_icp) of surfmnet_* and diffusion_*
   methods: [surfmnet_sub, surfmnet_sub_icp, surfmnet_all, surfmnet_all_icp]
   icp_iters: 10
   icp_samples: 1000        # target vertices each ICP iteration fits on (null: all, as pyFM)
   precision: auto          # the feature network at test time: auto | float32 | bf16 (autocast)
   zoomout: {k_final: 120, step: 5}   # ZoomOut (`<method>_zo`) from the model's K up to k_final
   fmap_basic_iters: 50               # L-BFGS iterations of Fmap Basic / Fmap Ours Opt
+  tta: {steps: 10, lr: 1.0e-4}      # test-time adaptation per pair of the `<base>_tta` methods
   # basis size of Fmap Basic / Fmap Ours Opt (null: the training preset's K). They train nothing, so
   # the CPU preset's K = 30 is no saving for them; 120 is the paper's K
   fmap_k: 120

@@ -12,7 +12,7 @@ import logging
 import os
 import time
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -31,12 +31,14 @@ from surfmnet.methods.fmap_basic import fmap_basic
 from surfmnet.methods.names import parse_method
 from surfmnet.methods.training import (
     PRECISIONS,
+    ShapeTensors,
     describe_device,
     load_model,
     pick_device,
     resolve_precision,
     shape_operators,
 )
+from surfmnet.methods.tta import adapt, pair_seed
 from surfmnet.networks.diffusionnet import ShapeOperators
 
 logger = logging.getLogger(__name__)
@@ -129,6 +131,14 @@ def fmap_21_from_descriptors(s1: EvalShape, s2: EvalShape, eps: float, k: int | 
     return solve_fmap(A_2, A_1, eps)[0].numpy()
 
 
+def shape_tensors(s: EvalShape, k: int, device: torch.device) -> ShapeTensors:
+    """A test shape as the training's float32 inputs on ``device`` (its first ``k`` eigenpairs), for
+    test-time adaptation (:func:`surfmnet.methods.tta.adapt`)."""
+    to = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32), device=device)  # noqa: E731
+    return ShapeTensors(name=s.name, feats=to(s.feats), evecs=to(s.evecs[:, :k]), mass=to(s.mass),
+                        evals=to(s.evals[:k]), ops=s.ops.to(device) if s.ops is not None else None)
+
+
 def write_map(path: str | os.PathLike, p2p_12: np.ndarray) -> None:
     """One line per source vertex: 0-based target vertex; written atomically."""
     with atomic_path(path) as tmp:
@@ -161,7 +171,8 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
                     descriptor: str = "shot", progress: bool = True, k_eig: int = 120,
                     zoomout_k: int | None = None, zoomout_step: int = 5, fmap_basic_iters: int = 50,
                     seed: int = 0, nn_precision: str = "float64", precision: str = "float32",
-                    operator_paths: dict[str, str | os.PathLike] | None = None) -> dict[str, Any]:
+                    operator_paths: dict[str, str | os.PathLike] | None = None, tta_steps: int = 10,
+                    tta_lr: float = 1e-4) -> dict[str, Any]:
     """Maps (and errors where ground truth exists) of one method on the test pairs.
 
     Parameters
@@ -181,10 +192,15 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
         are solved in float64 either way)
     descriptor : input descriptor of ``fmap_basic``; a trained model uses its checkpoint's
     operator_paths : per test shape, its operators file (models with the diffusion backbone)
+    tta_steps, tta_lr : test-time adaptation of a ``_tta`` method: Adam steps and learning rate on
+        each pair alone, from the trained weights (restored after the pair), seeded by ``seed`` and
+        the pair's names (:func:`surfmnet.methods.tta.adapt`); batches as the model's training drew
+        them. Ignored by the other methods.
 
     Writes into ``out_dir``: ``maps/<src>__<tgt>.txt``, ``pairs.csv`` (per pair:
-    mean/p95/max error and seconds), ``errors.npz`` (all per-point errors, per pair
-    offsets) and ``timing.json``. Geodesic matrices are streamed: one target at a time.
+    mean/p95/max error and seconds: ``seconds_tta`` of the adaptation, ``seconds_test`` of the
+    descriptors and map, ``seconds_post`` of the refinement), ``errors.npz`` (all per-point errors,
+    per pair offsets) and ``timing.json``. Geodesic matrices are streamed: one target at a time.
     """
     spec = parse_method(method)
     if nn_precision not in ("float32", "float64"):
@@ -212,10 +228,23 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
     shapes = load_test_shapes(cache_paths, k, descriptor, in_dim, operator_paths if diffusion else None,
                               model.config.diffusion_k if diffusion else 0)
 
+    tta: dict[str, Any] | None = None
+    if spec["tta"]:
+        if model is None or spec["optimise"]:
+            raise ValueError(f"method {method!r}: test-time adaptation needs a network whose map is read from its "
+                             "descriptors")
+        trained = state.get("train_config", {})
+        # batches as the model's training drew them (whole shapes for the diffusion backbone)
+        tta = {"steps": int(tta_steps), "lr": float(tta_lr), "batch_size": int(trained.get("batch_size", 1)),
+               "n_samples": int(trained.get("n_samples", model.config.n_samples)),
+               "rotate": trained.get("descriptor", descriptor) == "xyz"}
+        tensors = {name: shape_tensors(s, model.config.k_eig, dev) for name, s in shapes.items()}
+
     t0 = time.perf_counter()
-    for s in shapes.values():
-        s.learned = (learned_descriptors(model, s.feats, dev, s.ops) if model is not None
-                     else s.feats.astype(np.float64))
+    if tta is None:  # the adapted network's descriptors are computed per pair
+        for s in shapes.values():
+            s.learned = (learned_descriptors(model, s.feats, dev, s.ops) if model is not None
+                         else s.feats.astype(np.float64))
     descriptor_seconds = (time.perf_counter() - t0) / max(len(shapes), 1)
     rng = np.random.default_rng(seed)
 
@@ -237,12 +266,29 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
         from tqdm import tqdm
 
         iterator = tqdm(iterator, desc=method, unit="pair", mininterval=2.0)
+    tta_seconds_all: list[float] = []
+    pair_descriptor_seconds: list[float] = []  # _tta: both shapes' descriptors, from each pair's adapted network
     for src, tgt in iterator:
         s1, s2 = shapes[src], shapes[tgt]
-        t = time.perf_counter()
-        C_21 = functional_maps(s1, s2)
+        tta_seconds = 0.0
+        if tta is None:
+            t = time.perf_counter()
+            C_21 = functional_maps(s1, s2)
+            test_seconds = 2 * descriptor_seconds
+        else:
+            t = time.perf_counter()
+            with adapt(model, [tensors[src], tensors[tgt]], tta["steps"], tta["lr"], pair_seed(seed, src, tgt),
+                       batch_size=tta["batch_size"], n_samples=tta["n_samples"], rotate=tta["rotate"]):
+                tta_seconds = time.perf_counter() - t
+                t = time.perf_counter()
+                s1 = replace(s1, learned=learned_descriptors(model, s1.feats, dev, s1.ops))
+                s2 = replace(s2, learned=learned_descriptors(model, s2.feats, dev, s2.ops))
+                pair_descriptor_seconds.append(time.perf_counter() - t)
+                C_21 = functional_maps(s1, s2)
+            test_seconds = 0.0
+            tta_seconds_all.append(tta_seconds)
         p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=nn_dtype)
-        test_seconds = time.perf_counter() - t + 2 * descriptor_seconds
+        test_seconds += time.perf_counter() - t
         post_seconds = 0.0
         if spec["refine"] == "icp":
             t = time.perf_counter()
@@ -258,7 +304,8 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
             p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=nn_dtype)
             post_seconds = time.perf_counter() - t
         write_map(out_dir / "maps" / f"{src}__{tgt}.txt", p2p_12)
-        row: dict[str, Any] = {"source": src, "target": tgt, "seconds_test": test_seconds, "seconds_post": post_seconds}
+        row: dict[str, Any] = {"source": src, "target": tgt, "seconds_tta": tta_seconds, "seconds_test": test_seconds,
+                               "seconds_post": post_seconds}
         if s1.corres is not None and s2.corres is not None and tgt in geodesic_paths:
             if current_target != tgt:
                 dist = read_h5(geodesic_paths[tgt], ["dist"])[0]["dist"]
@@ -275,7 +322,7 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
     short = {n: len(s.corres) for n, s in shapes.items() if s.corres is not None}
     notes = [f"{n}: ground truth truncated to {k} of {max(short.values())} points; its pairs use those points"
              for n, k in short.items() if k < max(short.values())]
-    fields = ["source", "target", "mean", "p95", "max", "seconds_test", "seconds_post"]
+    fields = ["source", "target", "mean", "p95", "max", "seconds_tta", "seconds_test", "seconds_post"]
     with open(out_dir / "pairs.csv", "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=fields)
         writer.writeheader()
@@ -288,9 +335,13 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
         "method": method, "device": str(dev), "device_name": describe_device(dev), "n_pairs": len(rows),
         "n_evaluated": len(evaluated_pairs),
         "k_eig": int(k), "nn_precision": nn_precision, "precision": precision, "icp_samples": icp_samples,
-        "descriptor_seconds_per_shape": descriptor_seconds,
+        "descriptor_seconds_per_shape": float(np.mean(pair_descriptor_seconds)) / 2 if pair_descriptor_seconds
+        else descriptor_seconds,
         "test_seconds_per_pair": float(np.mean([r["seconds_test"] for r in rows])) if rows else 0.0,
         "post_seconds_per_pair": float(np.mean([r["seconds_post"] for r in rows])) if rows else 0.0,
+        # test-time adaptation (``_tta``), apart from testing: None for the other methods
+        "tta": None if tta is None else {key: tta[key] for key in ("steps", "lr", "batch_size", "n_samples")},
+        "tta_seconds_per_pair": float(np.mean(tta_seconds_all)) if tta_seconds_all else None,
         "train_info": state.get("extra", {}),
         "warnings": notes,
     }

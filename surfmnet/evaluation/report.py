@@ -161,14 +161,21 @@ def build_paper_table(dataset: str, summary: Mapping[str, Mapping[str, float]], 
 
 
 def build_runtime(dataset: str, device: str, rows: Mapping[str, Mapping[str, float | None]], paper: Mapping[str, Any]) -> str:
-    """Markdown runtime table in the paper's columns, ours and the paper's."""
-    cols = ["pre-processing", "training", "testing", "post-processing", "total"]
+    """Markdown runtime table in the paper's columns, ours and the paper's.
+
+    A row's ``adaptation`` (``_tta`` methods: test-time adaptation, mean per pair) gets its own
+    column, shown when some row has one; the paper adapted nothing ("–" in its rows)."""
+    paper_cols = ["pre-processing", "training", "testing", "post-processing", "total"]
+    adapted = any(row.get("adaptation") is not None for row in rows.values())
+    cols = paper_cols[:2] + ["adaptation"] * adapted + paper_cols[2:]
     lines = [f"# Runtime on `{dataset}` (seconds)", "",
              f"Ours measured on: **{device}**. Paper: {paper['runtime_seconds']['device']}.", "",
              "Pre-processing: mean per shape (mesh preparation + eigenbasis + descriptors, from the rules' "
              "`benchmark:` files; geodesics are for evaluation only and listed separately). Training: the "
              "train rule's wall time. Testing and post-processing (ICP): mean per pair, in-process timings. "
-             "Total = sum of the columns (as the paper).", "",
+             + ("Adaptation: the `_tta` methods' test-time adaptation of the network, mean per pair (testing "
+                "then covers the adapted network's descriptors and map). " if adapted else "")
+             + "Total = sum of the columns (as the paper).", "",
              "| Method | " + " | ".join(cols) + " |", "|---|" + "---:|" * len(cols)]
     for method, row in rows.items():
         lines.append(f"| {method} (ours) | " + " | ".join(
@@ -176,7 +183,10 @@ def build_runtime(dataset: str, device: str, rows: Mapping[str, Mapping[str, flo
     for method, values in paper["runtime_seconds"].items():
         if method in ("device", "columns"):
             continue
-        lines.append(f"| {method} (paper) | " + " | ".join("N/A" if v is None else f"{v:g}" for v in values) + " |")
+        cells = ["N/A" if v is None else f"{v:g}" for v in values]
+        if adapted:
+            cells.insert(2, "–")
+        lines.append(f"| {method} (paper) | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -185,13 +195,13 @@ def plot_curves(path: str | os.PathLike, thresholds: np.ndarray, curves: Mapping
 
     fig = Figure(figsize=(5.5, 4.2), dpi=120)
     ax = fig.subplots()
-    # one colour per base method, one line style per refinement, so 9+ curves stay readable
+    # one colour per base method, one line style per refinement, markers for _tta, so 9+ curves stay readable
     bases = list(dict.fromkeys(parse_method(m)["base"] for m in curves))
     styles = {None: "-", "icp": "--", "zo": ":"}
     for method, curve in curves.items():
         spec = parse_method(method)
         ax.plot(thresholds, curve, label=method, lw=1.8, color=f"C{bases.index(spec['base']) % 10}",
-                linestyle=styles.get(spec["refine"], "-"))
+                linestyle=styles.get(spec["refine"], "-"), marker="o" if spec["tta"] else None, markevery=10, ms=3)
     ax.set_xlabel("geodesic error (units of sqrt(area))")
     ax.set_ylabel("fraction of correspondences")
     ax.set_xlim(0, thresholds[-1])
@@ -299,7 +309,7 @@ def build_report(dataset: str, out_dir: str | os.PathLike, eval_dirs: Mapping[st
         pre = preprocess_seconds_per_shape(preprocess_benchmarks)
         for method, by_seed in eval_dirs.items():
             spec = parse_method(method)
-            per_seed, pooled, tests, posts, n_evaluated = {}, [], [], [], 0
+            per_seed, pooled, tests, posts, adaptations, n_evaluated = {}, [], [], [], [], 0
             for seed, folder in sorted(by_seed.items()):
                 folder = Path(folder)
                 timing, rows, errs = _read_eval(folder)
@@ -315,6 +325,7 @@ def build_report(dataset: str, out_dir: str | os.PathLike, eval_dirs: Mapping[st
                 error_rows += [{"method": method, "seed": seed, **row} for row in rows]
                 tests.append(timing["test_seconds_per_pair"])
                 posts.append(timing["post_seconds_per_pair"])
+                adaptations.append(timing.get("tta_seconds_per_pair") or 0.0)
                 if len(errs):
                     per_seed[seed] = summarise_errors(errs)
                     pooled.append(errs)
@@ -323,9 +334,10 @@ def build_report(dataset: str, out_dir: str | os.PathLike, eval_dirs: Mapping[st
             train_s = float(np.mean(read_benchmark_seconds(list(seeds_trained.values())))) if seeds_trained else None
             post = float(np.mean(posts)) if spec["refine"] else None
             test = float(np.mean(tests))
-            runtime_rows[method] = {"pre-processing": pre, "training": train_s, "testing": test,
-                                    "post-processing": post,
-                                    "total": sum(v for v in (pre, train_s, test, post) if v is not None)}
+            adaptation = float(np.mean(adaptations)) if spec["tta"] else None  # its own column of runtime.md
+            runtime_rows[method] = {"pre-processing": pre, "training": train_s, "adaptation": adaptation,
+                                    "testing": test, "post-processing": post,
+                                    "total": sum(v for v in (pre, train_s, adaptation, test, post) if v is not None)}
             if per_seed:
                 summary["methods"][method] = {**seed_statistics(per_seed), "n_pairs": n_evaluated}
                 curves[method] = error_curve(np.concatenate(pooled), thresholds)
@@ -345,7 +357,8 @@ def build_report(dataset: str, out_dir: str | os.PathLike, eval_dirs: Mapping[st
 
         with open(tmp / "summary.json", "w") as fh:
             json.dump(summary, fh, indent=2)
-        fields = ["method", "seed", "source", "target", "mean", "p95", "max", "seconds_test", "seconds_post"]
+        fields = ["method", "seed", "source", "target", "mean", "p95", "max", "seconds_tta", "seconds_test",
+                  "seconds_post"]
         with open(tmp / "errors.csv", "w", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=fields)
             writer.writeheader()

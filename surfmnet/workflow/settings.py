@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from surfmnet.errors import ConfigError
-from surfmnet.methods.names import method_grammar, parse_method
+from surfmnet.methods.names import parse_method
 
 
 def named_preset(config: Mapping[str, Any], name: str, key: str) -> dict[str, Any]:
@@ -91,8 +91,8 @@ def check_methods(methods: list[str], key: str) -> None:
     for i, method in enumerate(methods):
         try:
             parse_method(method)
-        except ValueError:
-            raise ConfigError(f"{key}[{i}]: {method!r} is not a method; expected {method_grammar()}") from None
+        except ValueError as err:  # its message names the method and the grammar (or why _tta does not apply)
+            raise ConfigError(f"{key}[{i}]: {err}") from None
 
 
 def check_config(config: Mapping[str, Any]) -> None:

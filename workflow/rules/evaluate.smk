@@ -32,6 +32,7 @@ rule evaluate:
         precision=config["evaluate"]["precision"],
         zoomout=lambda w: dict(config["evaluate"]["zoomout"], k_final=k_sizes(w)["zoomout"]),
         fmap_basic_iters=config["evaluate"]["fmap_basic_iters"],
+        tta=config["evaluate"]["tta"],
         k_eig=lambda w: optimisation_k(w),
         descriptor=config["train"]["descriptor"],
         device=config["train"]["device"],

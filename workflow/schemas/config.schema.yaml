@@ -16,7 +16,7 @@ $defs:
     minItems: 2
     maxItems: 2
   methods:
-    description: method names <base>[_icp|_zo] (grammar in surfmnet/methods/names.py, checked by surfmnet/workflow/settings.py)
+    description: method names <base>[_tta][_icp|_zo] (grammar in surfmnet/methods/names.py, checked by surfmnet/workflow/settings.py)
     type: array
     items: {type: string}
   model_fields:
@@ -320,6 +320,17 @@ properties:
           k_final: {type: integer, minimum: 2, default: 120, description: "ZoomOut's final K (clamped to preprocess.k_eig)"}
           step: {type: integer, minimum: 1, default: 5}
       fmap_basic_iters: {type: integer, minimum: 1, default: 50, description: L-BFGS iterations of fmap_* methods}
+      tta:
+        description: >-
+          test-time adaptation of the `<base>_tta` methods - per test pair, this many Adam steps at this
+          learning rate on the pair alone with the model's own unsupervised loss, from the trained
+          weights (restored before the next pair; docs/design/methods_tta.md)
+        type: object
+        additionalProperties: false
+        default: {}
+        properties:
+          steps: {type: integer, minimum: 0, default: 10}
+          lr: {type: number, exclusiveMinimum: 0, default: 1.0e-4}
       fmap_k:
         type: [integer, "null"]
         minimum: 2

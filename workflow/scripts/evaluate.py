@@ -22,5 +22,5 @@ run_rule(snakemake, evaluate_method, method, model[0], caches, geodesics,
          device=p.device,
          descriptor=p.descriptor, k_eig=p.k_eig, zoomout_k=p.zoomout.get("k_final"),
          zoomout_step=p.zoomout.get("step", 5), fmap_basic_iters=p.fmap_basic_iters, nn_precision=p.nn_precision,
-         precision=p.precision, seed=p.get("seed", 0),
+         precision=p.precision, seed=p.get("seed", 0), tta_steps=p.tta["steps"], tta_lr=p.tta["lr"],
          operator_paths=operators)
