@@ -1,4 +1,5 @@
-"""Tests of surfmnet.evaluation.evaluate: the test-time precision of the feature network."""
+"""Tests of surfmnet.evaluation.evaluate: the test-time precision of the feature network, and the
+`_tta` methods' per-pair adaptation (restored weights, per-pair seeds, zero steps = the plain maps)."""
 
 import pytest
 import torch
@@ -19,3 +20,78 @@ def test_inference_precision_applies_to_the_resmlp_network_only():
     assert diffusion.autocast_dtype is None  # its spectral products stay float32
     with pytest.raises(ValueError, match="precision"):
         set_inference_precision(resmlp, "fp8")
+
+
+TTA_PAIRS = [("shape_003", "shape_005"), ("shape_004", "shape_005")]
+
+
+@pytest.fixture(scope="module")
+def tta_model(dataset, tmp_path_factory):
+    """A (randomly initialised) ResMLP checkpoint on the synthetic dataset's SHOT."""
+    from helpers import quick_config
+
+    from surfmnet.methods.training import save_checkpoint
+
+    path = tmp_path_factory.mktemp("tta") / "m.pt"
+    torch.manual_seed(0)
+    save_checkpoint(path, SURFMNet(SurfmnetConfig(k_eig=20, n_samples=200, n_blocks=1, in_dim=352)), None, 0,
+                    quick_config(batch_size=1, n_samples=200))
+    return path
+
+
+def _evaluate(method, model, dataset, pairs, out, **kw):
+    from surfmnet.evaluation.evaluate import evaluate_method
+
+    _, caches, geodesics = dataset
+    names = sorted({s for pair in pairs for s in pair})
+    timing = evaluate_method(method, model, {n: caches[n] for n in names}, geodesics, pairs, out, progress=False, **kw)
+    return timing, {f"{a}__{b}": (out / "maps" / f"{a}__{b}.txt").read_text() for a, b in pairs}
+
+
+def test_zero_adaptation_steps_give_exactly_the_plain_maps(dataset, tta_model, tmp_path):
+    _, plain = _evaluate("surfmnet_sub", tta_model, dataset, TTA_PAIRS, tmp_path / "plain")
+    timing, adapted = _evaluate("surfmnet_sub_tta", tta_model, dataset, TTA_PAIRS, tmp_path / "tta", tta_steps=0)
+    assert adapted == plain
+    assert timing["tta"]["steps"] == 0 and timing["tta_seconds_per_pair"] is not None
+
+
+def test_each_pair_adapts_from_the_trained_weights_whatever_came_before(dataset, tta_model, tmp_path):
+    import csv
+    import json
+
+    kw = dict(tta_steps=2, tta_lr=1e-2, seed=3)
+    timing, both = _evaluate("surfmnet_sub_tta", tta_model, dataset, TTA_PAIRS, tmp_path / "both", **kw)
+    # pairs run sorted by target: shape_004's ran second above, after shape_003's adaptation; alone it runs first
+    pair = TTA_PAIRS[1]
+    _, alone = _evaluate("surfmnet_sub_tta", tta_model, dataset, [pair], tmp_path / "alone", **kw)
+    assert alone == {k: v for k, v in both.items() if k == "__".join(pair)}
+    _, plain = _evaluate("surfmnet_sub", tta_model, dataset, TTA_PAIRS, tmp_path / "plain")
+    assert both != plain  # the adaptation did change the maps
+    assert timing["tta"] == {"steps": 2, "lr": 1e-2, "batch_size": 1, "n_samples": 200}
+    assert timing["tta_seconds_per_pair"] > 0
+    assert json.loads((tmp_path / "plain" / "timing.json").read_text())["tta_seconds_per_pair"] is None
+    with open(tmp_path / "both" / "pairs.csv") as fh:
+        assert all(float(row["seconds_tta"]) > 0 for row in csv.DictReader(fh))
+
+
+def test_the_diffusion_backbone_adapts_on_whole_shapes(dataset, tmp_path):
+    from helpers import quick_config
+
+    from surfmnet.methods.training import save_checkpoint
+    from surfmnet.workflow.stages import build_operators
+
+    _, caches, _ = dataset
+    pairs = [("shape_004", "shape_005")]
+    operators = {n: tmp_path / f"{n}.ops.h5" for n in pairs[0]}
+    for name, path in operators.items():
+        build_operators(caches[name], path)
+    torch.manual_seed(0)
+    config = SurfmnetConfig(backbone="diffusion", n_blocks=1, width=8, out_dim=8, diffusion_k=20, k_eig=20,
+                            n_samples=0, in_dim=100, enabled=(True, True, True, False))
+    save_checkpoint(tmp_path / "m.pt", SURFMNet(config), None, 0,
+                    quick_config(batch_size=1, n_samples=0, descriptor="wks"))
+    kw = dict(operator_paths=operators)
+    _, plain = _evaluate("diffusion_sub", tmp_path / "m.pt", dataset, pairs, tmp_path / "plain", **kw)
+    _, zero = _evaluate("diffusion_sub_tta", tmp_path / "m.pt", dataset, pairs, tmp_path / "zero", tta_steps=0, **kw)
+    timing, _ = _evaluate("diffusion_sub_tta", tmp_path / "m.pt", dataset, pairs, tmp_path / "tta", tta_steps=1, **kw)
+    assert zero == plain and timing["tta"]["n_samples"] == 0
