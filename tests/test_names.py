@@ -23,7 +23,7 @@ def test_method_names():
 def test_tta_suffix_comes_before_the_refinement_and_needs_an_unsupervised_network():
     import re
 
-    from surfmnet.methods.names import METHOD_PATTERN, TTA_BASES, is_method, method_grammar, paper_key
+    from surfmnet.methods.names import METHOD_PATTERN, TTA_BASES, is_method, method_grammar
 
     assert parse_method("diffusion_sub_tta") == {**parse_method("diffusion_sub"), "tta": True}
     spec = parse_method("surfmnet_all_tta_icp")
