@@ -444,3 +444,16 @@ def test_protocol_and_remeshing_studies_plan(tmp_path):
     # one model (trained on synthetic), evaluated on both datasets; the remeshed copy trains nothing
     assert jobs["train"] == 1 and jobs["evaluate"] == 2 and jobs["remeshing_study"] == 1
     assert "results/models/synthetic_graded" not in out and "results/cache/synthetic_graded/shape_003.h5" in out
+
+
+def test_tta_methods_reuse_the_trained_networks_and_bad_bases_are_named(tmp_path):
+    config = small_config()
+    config["evaluate"]["methods"] = ["surfmnet_sub", "surfmnet_sub_tta", "surfmnet_sub_tta_icp"]
+    project = make_project(tmp_path, config, with_package=True)
+    jobs = planned_jobs(project, "results/synthetic")
+    assert jobs["train"] == 1 and jobs["evaluate"] == 3  # the adaptation trains no model of its own
+    config["evaluate"]["methods"] = ["surfmnet_sub", "fmnet_tta"]
+    (project / "config" / "config.yaml").write_text(yaml.safe_dump(config))
+    proc = snakemake(project, "-n", "results/synthetic", check=False)
+    assert proc.returncode != 0 and "evaluate.methods[1]" in proc.stderr + proc.stdout
+    assert "fmnet cannot take _tta" in proc.stderr + proc.stdout
