@@ -1,3 +1,3 @@
-"""Correspondence methods: SURFMNet (model, training), the FMNet and Fmap Basic baselines, and the
-method names of the workflow.
+"""Correspondence methods: SURFMNet (model, training), the FMNet and Fmap Basic baselines, the
+method names of the workflow, and the `_tta` methods' test-time adaptation.
 """
