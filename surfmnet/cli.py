@@ -102,7 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
     m = sub.add_parser("match", help="point-to-point map between two meshes with a trained model")
     m.add_argument("source", help="source mesh (.off/.ply/.obj)")
     m.add_argument("target", help="target mesh (.off/.ply/.obj)")
-    m.add_argument("--model", required=True, help="trained checkpoint, e.g. results/models/<d>/surfmnet_all.pt")
+    m.add_argument("--model", required=True, help="trained checkpoint, e.g. results/models/<d>/seed0/surfmnet_all.pt")
     m.add_argument("-o", "--output", required=True, help="map file: one line per source vertex, 0-based target vertex")
     m.add_argument("--icp", type=int, default=0, metavar="N", help="refine with N iterations of spectral ICP")
     m.add_argument("--icp-samples", type=int, default=1000, metavar="N",
