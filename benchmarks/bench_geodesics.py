@@ -30,7 +30,10 @@ from surfmnet.geometry.mesh import surface_area
 
 #: (label, method, subdivisions)
 VARIANTS = (("heat", "heat", 0), ("heat+1", "heat", 1), ("heat+2", "heat", 2), ("fmm", "fmm", 0),
-            ("fmm+1", "fmm", 1), ("dijkstra", "dijkstra", 0), ("exact", "exact", 0))
+            ("fmm+1", "fmm", 1), ("dijkstra", "dijkstra", 0), ("hybrid", "hybrid", 0), ("hybrid+1", "hybrid", 1),
+            ("exact", "exact", 0))
+#: the hybrid variants' exact neighbourhood, in units of sqrt(area) (the workflow's default)
+HYBRID_RADIUS = 0.1
 
 
 def load_mesh(mesh_dir: Path, shape: str) -> dict[str, np.ndarray]:
@@ -121,7 +124,7 @@ def main() -> None:
         n_sources += len(np.unique(true))
         for label, method, subdivisions in variants:
             t0 = time.perf_counter()
-            fn = distance_function(m2["verts"], m2["faces"], method, subdivisions)
+            fn = distance_function(m2["verts"], m2["faces"], method, subdivisions, radius=HYBRID_RADIUS * scale)
             t1 = time.perf_counter()
             errors[label].append(pair_distances(fn, true, predicted) / scale)
             setup_s[label] += t1 - t0

@@ -20,7 +20,8 @@ preprocess:
   wks: {n_energies: 100}
   hks: {n_times: 16}
   geodesics:
-    method: heat            # heat | fmm | exact | dijkstra (exact needs the optional pygeodesic package)
+    method: hybrid          # hybrid (exact near each source, heat beyond) | heat | fmm | exact | dijkstra
+    radius: 0.1             # hybrid: the exact neighbourhood, in units of sqrt(area)
     subdivisions: 0         # rounds of midpoint subdivision for heat / fmm (distances kept on the original vertices)
 
 train:

@@ -120,6 +120,6 @@ def dataset(tmp_path_factory):
         caches[name] = cache_h5
         if name in TEST:
             geodesics[name] = root / f"{name}.geod.h5"
-            compute_geodesics(mesh_h5, geodesics[name])
+            compute_geodesics(mesh_h5, geodesics[name], method="heat", subdivisions=0, radius=0.1)
     return root, caches, geodesics
 

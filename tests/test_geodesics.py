@@ -159,9 +159,9 @@ def test_exact_names_the_missing_package(monkeypatch):
 
 
 @pytest.mark.parametrize("method,subdivisions", [("heat", 0), ("heat", 1), ("fmm", 0), ("fmm", 1), ("dijkstra", 0),
-                                                 ("exact", 0)])
+                                                 ("exact", 0), ("hybrid", 0)])
 def test_distances_permute_with_the_vertices(method, subdivisions):
-    if method == "exact":
+    if method in ("exact", "hybrid"):
         pytest.importorskip("pygeodesic")
     verts, faces = icosphere(2)
     perm = np.random.default_rng(0).permutation(len(verts))  # new vertex i is old vertex perm[i]
@@ -181,7 +181,7 @@ def test_compute_geodesics_records_method_and_subdivisions(tmp_path):
 
     verts, faces = icosphere(1)
     write_h5(tmp_path / "mesh.h5", {"verts": verts, "faces": faces}, {"format_version": FORMAT_VERSION, "shape": "ico"})
-    compute_geodesics(tmp_path / "mesh.h5", tmp_path / "geod.h5", method="fmm", subdivisions=1)
+    compute_geodesics(tmp_path / "mesh.h5", tmp_path / "geod.h5", method="fmm", subdivisions=1, radius=0.1)
     data, attrs = read_h5(tmp_path / "geod.h5")
     params = attrs["params"] if isinstance(attrs["params"], dict) else json.loads(attrs["params"])
     assert params == {"method": "fmm", "subdivisions": 1}
@@ -199,3 +199,51 @@ def test_pair_distances_are_the_matrix_entries():
     np.testing.assert_allclose(pair_distances(distance_function(verts, faces, "fmm"), sources, targets), expected)
     with pytest.raises(ValueError, match="differ in shape"):
         pair_distances(distance_function(verts, faces, "fmm"), sources, targets[:2])
+
+
+def bumpy_sphere(level=3):
+    """An icosphere with an off-centre bump: no symmetry for errors to cancel on."""
+    verts, faces = icosphere(level)
+    x, y, _ = verts.T
+    return verts * (1 + 0.3 * np.exp(-6 * ((x - 0.5) ** 2 + (y - 0.2) ** 2)))[:, None], faces
+
+
+def test_hybrid_is_exact_near_the_source_and_heat_far_from_it():
+    pytest.importorskip("pygeodesic")
+    verts, faces = bumpy_sphere()
+    sources, radius = [0, 17, 300], 0.5
+    exact = geodesic_distances(verts, faces, sources=sources, method="exact")
+    heat = geodesic_distances(verts, faces, sources=sources, method="heat")
+    hybrid = geodesic_distances(verts, faces, sources=sources, method="hybrid", radius=radius)
+    near = exact < 0.5 * radius  # inside every patch's proven-global zone (patch edge: 1.2 radius less an edge or two)
+    assert near.sum() > 3 * len(sources) and not np.allclose(heat[near], exact[near], rtol=1e-3)
+    np.testing.assert_allclose(hybrid[near], exact[near], rtol=1e-9, atol=1e-12)
+    far = exact > 1.5 * radius
+    np.testing.assert_array_equal(hybrid[far], heat[far])
+    # in between, every value is either the exact one or the heat one
+    assert np.all(np.isclose(hybrid, exact, rtol=1e-9, atol=1e-12) | (hybrid == heat))
+
+
+def test_hybrid_patch_distances_are_never_claimed_beyond_the_proven_zone():
+    pytest.importorskip("pygeodesic")
+    from surfmnet.geometry.geodesics import patch_exact
+
+    verts, faces = bumpy_sphere()
+    exact = geodesic_distances(verts, faces, sources=[5], method="exact")[0]
+    # a patch shaped so that paths around its edge are longer: every claimed vertex must be exact
+    inside = exact < 0.7
+    claimed, dist = patch_exact(verts, faces, 5, inside)
+    assert 10 < len(claimed) < inside.sum()
+    np.testing.assert_allclose(dist, exact[claimed], rtol=1e-9, atol=1e-12)
+    assert dist.max() <= 0.7
+
+
+def test_hybrid_reads_short_great_circles_better_than_heat():
+    pytest.importorskip("pygeodesic")
+    verts, faces = icosphere(4)
+    sources = [0, 100, 1000]
+    truth = great_circle(verts, sources)
+    short = (truth > 0) & (truth < 4 * mean_edge(verts, faces))
+    err = {m: np.abs(geodesic_distances(verts, faces, sources=sources, method=m, radius=0.3)[short] / truth[short] - 1).mean()
+           for m in ("heat", "hybrid")}
+    assert err["hybrid"] < 0.5 * err["heat"], err

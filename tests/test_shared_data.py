@@ -21,7 +21,7 @@ def test_faust_r_pair_end_to_end(tmp_path):
         compute_spectral(mesh, spec, k=30)
         build_cache(mesh, spec, cache)
         shapes[name] = read_h5(cache)[0]
-    compute_geodesics(tmp_path / "tr_reg_080.mesh.h5", tmp_path / "geod.h5")
+    compute_geodesics(tmp_path / "tr_reg_080.mesh.h5", tmp_path / "geod.h5", method="hybrid", subdivisions=0, radius=0.1)
     dist = read_h5(tmp_path / "geod.h5")[0]["dist"]
     a, b = shapes["tr_reg_080"], shapes["tr_reg_085"]
     assert abs(a["mass"].sum() - 1) < 1e-5 and a["shot"].shape == (len(a["verts"]), 352)

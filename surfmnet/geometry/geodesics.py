@@ -1,6 +1,7 @@
 """Geodesic distances, used for evaluation only (never by training): per-source functions for heat,
-fast marching, exact MMP and edge-graph Dijkstra, optionally on a midpoint-subdivided mesh
-(:func:`distance_function`), all-pairs matrices and sampled vertex pairs.
+fast marching, exact MMP, edge-graph Dijkstra and ``hybrid`` (exact near the source, heat beyond),
+optionally on a midpoint-subdivided mesh (:func:`distance_function`), all-pairs matrices and sampled
+vertex pairs.
 Details: ``docs/design/geometry_geodesics.md``.
 """
 
@@ -15,15 +16,17 @@ logger = logging.getLogger(__name__)
 
 #: heat / fmm (potpourri3d), exact (MMP, the optional pygeodesic package), dijkstra (shortest paths
 #: along mesh edges, scipy: what the ULRSSM family's benchmark files use; it over-estimates surface distances)
-GEODESIC_METHODS = ("heat", "fmm", "exact", "dijkstra")
+#: hybrid: exact MMP on a patch around each source where the patch provably holds the shortest path,
+#: heat (on the subdivided mesh) beyond it (:func:`hybrid_function`)
+GEODESIC_METHODS = ("heat", "fmm", "exact", "dijkstra", "hybrid")
 
 #: methods that accept ``subdivisions > 0``. Not exact: midpoint subdivision keeps the polyhedral
 #: surface, so exact distances would not change, only their cost. Not dijkstra: the new edges are
 #: parallel half-copies of the old ones and give no shorter edge paths between original vertices
 #: (docs/design/geometry_geodesics.md).
-SUBDIVIDED_METHODS = ("heat", "fmm")
+SUBDIVIDED_METHODS = ("heat", "fmm", "hybrid")
 
-PYGEODESIC_MISSING = ("geodesics method 'exact' needs the optional package pygeodesic "
+PYGEODESIC_MISSING = ("geodesics methods 'exact' and 'hybrid' need the optional package pygeodesic "
                       "(pip install 'pygeodesic>=0.1.11,<0.2', or pip install -e '.[dev]')")
 
 
@@ -113,8 +116,76 @@ def _solver(verts: np.ndarray, faces: np.ndarray, method: str) -> Callable[[int]
     raise ValueError(f"unknown geodesic method {method!r}; use one of {GEODESIC_METHODS}")
 
 
+def _exact_algorithm(verts: np.ndarray, faces: np.ndarray):
+    try:
+        import pygeodesic.geodesic as geo
+    except ImportError:
+        raise ImportError(PYGEODESIC_MISSING) from None
+    return geo.PyGeodesicAlgorithmExact(np.ascontiguousarray(verts, dtype=np.float64),
+                                        np.ascontiguousarray(faces, dtype=np.int32))
+
+
+def patch_exact(verts: np.ndarray, faces: np.ndarray, source: int, inside: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact distances from ``source`` on the patch of faces whose three vertices are ``inside``,
+    and the patch vertices where they are global geodesic distances.
+
+    A path that leaves the patch crosses its boundary; a point of a boundary edge (a, b) is at
+    least ``min(d_a, d_b) - |ab| / 2`` from the source (triangle inequality along the edge), so a
+    vertex whose patch distance is at most ``r_safe``, the smallest such bound over the boundary,
+    has no shorter path outside the patch: its patch distance is the global one.
+
+    Returns
+    -------
+    vertices : (P,) int, the patch vertices (indices into ``verts``) that hold global distances
+    dist : (P,) float64, their exact distances from ``source``
+    """
+    patch_faces = faces[inside[faces].all(axis=1)]
+    patch_verts, local = np.unique(patch_faces, return_inverse=True)
+    local = local.reshape(-1, 3)
+    where = np.searchsorted(patch_verts, source)
+    if where >= len(patch_verts) or patch_verts[where] != source:
+        return np.empty(0, dtype=np.int64), np.empty(0)
+    dist, _ = _exact_algorithm(verts[patch_verts], local).geodesicDistances(np.array([where], dtype=np.int32), None)
+    dist = np.asarray(dist, dtype=np.float64)
+    edges = np.sort(np.concatenate([local[:, [0, 1]], local[:, [1, 2]], local[:, [2, 0]]]), axis=1)
+    unique, count = np.unique(edges, axis=0, return_counts=True)
+    boundary = unique[count == 1]  # edges of one patch face
+    if len(boundary):
+        lv = verts[patch_verts]
+        half = 0.5 * np.linalg.norm(lv[boundary[:, 0]] - lv[boundary[:, 1]], axis=1)
+        r_safe = float((np.minimum(dist[boundary[:, 0]], dist[boundary[:, 1]]) - half).min())
+    else:
+        r_safe = np.inf  # the patch is the whole (closed) surface
+    keep = dist <= r_safe
+    return patch_verts[keep], dist[keep]
+
+
+def hybrid_function(verts: np.ndarray, faces: np.ndarray, radius: float = 0.1,
+                    subdivisions: int = 0) -> Callable[[int], np.ndarray]:
+    """Per-source distances, exact within about ``radius`` of the source, heat beyond.
+
+    The heat method on the (subdivided) mesh gives every distance; the faces whose vertices it puts
+    within ``1.2 * radius`` of the source (a margin for its short-range under-reading) form a patch
+    on which exact MMP distances replace the heat ones wherever :func:`patch_exact` proves them
+    global. Map errors are mostly short, where the heat method reads lowest; far from the source
+    the heat method's relative error is small (docs/design/geometry_geodesics.md).
+    """
+    verts = np.ascontiguousarray(verts, dtype=np.float64)
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    far = distance_function(verts, faces, "heat", subdivisions)
+    _exact_algorithm(verts[:3], np.array([[0, 1, 2]]))  # a missing pygeodesic fails here, not per source
+
+    def hybrid(i: int) -> np.ndarray:
+        dist = far(int(i))
+        near, exact = patch_exact(verts, faces, int(i), dist < 1.2 * radius)
+        dist[near] = exact
+        return dist
+
+    return hybrid
+
+
 def distance_function(verts: np.ndarray, faces: np.ndarray, method: str = "heat",
-                      subdivisions: int = 0) -> Callable[[int], np.ndarray]:
+                      subdivisions: int = 0, radius: float = 0.1) -> Callable[[int], np.ndarray]:
     """A reusable per-source geodesic distance function (one factorisation / set-up, many sources).
 
     Parameters
@@ -122,8 +193,11 @@ def distance_function(verts: np.ndarray, faces: np.ndarray, method: str = "heat"
     verts : (V, 3) float
     faces : (F, 3) int
     method : one of :data:`GEODESIC_METHODS`
-    subdivisions : int >= 0, rounds of midpoint subdivision before solving (heat, fmm only, see
-        :data:`SUBDIVIDED_METHODS`); sources and returned distances are the original vertices'.
+    subdivisions : int >= 0, rounds of midpoint subdivision before solving (heat, fmm, and the heat
+        part of hybrid, see :data:`SUBDIVIDED_METHODS`); sources and returned distances are the
+        original vertices'.
+    radius : hybrid only: the exact neighbourhood of each source, in the mesh's units
+        (:func:`hybrid_function`)
 
     Returns
     -------
@@ -140,6 +214,8 @@ def distance_function(verts: np.ndarray, faces: np.ndarray, method: str = "heat"
                   "dijkstra": "it adds no shorter edge paths between the original vertices"}[method]
         raise ValueError(f"geodesics method {method!r} takes no subdivisions (midpoint subdivision: {reason}); "
                          f"use subdivisions 0 or one of {SUBDIVIDED_METHODS}")
+    if method == "hybrid":
+        return hybrid_function(verts, faces, radius=radius, subdivisions=subdivisions)
     n = len(verts)
     verts, faces = subdivide_midpoints(verts, faces, subdivisions)
     solve = _solver(np.ascontiguousarray(verts), np.ascontiguousarray(faces), method)
@@ -155,6 +231,7 @@ def geodesic_distances(
     method: str = "heat",
     progress: bool = False,
     subdivisions: int = 0,
+    radius: float = 0.1,
 ) -> np.ndarray:
     """Geodesic distances from each source vertex to every vertex.
 
@@ -166,6 +243,7 @@ def geodesic_distances(
     method : one of :data:`GEODESIC_METHODS`
     subdivisions : int >= 0, rounds of midpoint subdivision the solver works on (see
         :func:`distance_function`); the result is restricted to the original vertices
+    radius : the hybrid method's exact neighbourhood (:func:`hybrid_function`)
 
     Returns
     -------
@@ -175,7 +253,7 @@ def geodesic_distances(
     n = len(verts)
     all_sources = sources is None
     src = np.arange(n) if all_sources else np.asarray(list(sources), dtype=np.int64)
-    fn = distance_function(verts, faces, method, subdivisions)
+    fn = distance_function(verts, faces, method, subdivisions, radius)
     out = np.empty((len(src), n), dtype=np.float64)
     iterator = src
     if progress:

@@ -153,22 +153,24 @@ def build_operators(cache_h5: str | os.PathLike, out_path: str | os.PathLike) ->
     return {"seconds": seconds}
 
 
-def compute_geodesics(mesh_h5: str | os.PathLike, out_path: str | os.PathLike, *, method: str = "heat",
-                      subdivisions: int = 0) -> dict[str, Any]:
+def compute_geodesics(mesh_h5: str | os.PathLike, out_path: str | os.PathLike, *, method: str,
+                      subdivisions: int, radius: float) -> dict[str, Any]:
     """All-pairs geodesic distances on the normalised mesh (units of sqrt(area) = 1), float32.
 
     ``subdivisions`` rounds of midpoint subdivision are solved on, restricted to the mesh's own
-    vertices (:func:`surfmnet.geometry.geodesics.distance_function`). The file's ``params``
-    attribute records ``method`` and ``subdivisions``.
+    vertices (:func:`surfmnet.geometry.geodesics.distance_function`); ``radius``: the hybrid
+    method's exact neighbourhood (units of sqrt(area), the mesh being normalised). The file's
+    ``params`` attribute records ``method``, ``subdivisions`` and, for hybrid, ``radius``.
     """
     from surfmnet.geometry.geodesics import geodesic_distances
 
     t0 = time.perf_counter()
     data, attrs = read_h5(mesh_h5, ["verts", "faces"])
     dist = geodesic_distances(data["verts"], data["faces"].astype(np.int64), method=method, progress=True,
-                              subdivisions=int(subdivisions))
+                              subdivisions=int(subdivisions), radius=float(radius))
     write_h5(out_path, {"dist": dist}, {"format_version": FORMAT_VERSION, "shape": attrs.get("shape"),
-                                        "params": {"method": method, "subdivisions": int(subdivisions)}})
+                                        "params": {"method": method, "subdivisions": int(subdivisions),
+                                                   **({"radius": float(radius)} if method == "hybrid" else {})}})
     seconds = time.perf_counter() - t0
     logger.info("%s: %dx%d geodesic matrix (%s, %d subdivisions, %.1fs)", attrs.get("shape"), *dist.shape, method,
                 int(subdivisions), seconds)

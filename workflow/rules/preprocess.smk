@@ -121,6 +121,7 @@ rule geodesics:
         code=code("geodesics"),
         method=lambda w: prep(w, "geodesics")["method"],
         subdivisions=lambda w: prep(w, "geodesics")["subdivisions"],
+        radius=lambda w: prep(w, "geodesics")["radius"],
     script:
         "../scripts/geodesics.py"
 

@@ -242,6 +242,7 @@ use rule geodesics as geodesics_dijkstra with:
         code=code("geodesics"),
         method="dijkstra",
         subdivisions=0,
+        radius=0.1,
 
 
 use rule evaluate as evaluate_ordered_pairs with:

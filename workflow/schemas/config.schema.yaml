@@ -133,17 +133,26 @@ properties:
         default: {}
         properties:
           method:
-            enum: [heat, fmm, exact, dijkstra]
-            default: heat
+            enum: [hybrid, heat, fmm, exact, dijkstra]
+            default: hybrid
             description: >
-              distances the tables are scored with: heat method or fast marching (potpourri3d), exact
-              polyhedral geodesics (MMP, needs the optional pygeodesic package), or shortest paths along mesh edges
+              distances the tables are scored with: hybrid (exact MMP polyhedral distances within `radius` of
+              each source, where they provably are global, and the heat method beyond: the README's protocol),
+              heat method or fast marching (potpourri3d), exact MMP everywhere (pygeodesic; slow), or shortest
+              paths along mesh edges
+          radius:
+            type: number
+            exclusiveMinimum: 0
+            default: 0.1
+            description: >
+              hybrid only - the exact neighbourhood of each source, in units of sqrt(area) (the meshes are
+              normalised to unit area)
           subdivisions:
             type: integer
             minimum: 0
             default: 0
             description: >
-              rounds of midpoint subdivision the heat / fmm solver works on (the surface is unchanged; the
+              rounds of midpoint subdivision the heat / fmm solver (and hybrid's heat part) works on (the surface is unchanged; the
               distances are restricted to the original vertices); each round quarters the edge length and costs
               time. exact and dijkstra take 0 only (see docs/design/geometry_geodesics.md)
   train:

@@ -7,4 +7,4 @@ from surfmnet.workflow.stages import compute_geodesics
 from surfmnet.workflow.glue import run_rule
 
 run_rule(snakemake, compute_geodesics, snakemake.input[0], snakemake.output[0], method=snakemake.params.method,
-         subdivisions=snakemake.params.subdivisions)
+         subdivisions=snakemake.params.subdivisions, radius=snakemake.params.radius)
