@@ -442,7 +442,7 @@ def protocol_report(out_md: str | os.PathLike, out_csv: str | os.PathLike,
                     dataset: str, published: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
     """Each method's mean geodesic error under this project's protocol and the ULRSSM family's.
 
-    ``ours``: eval folders of the unordered test pairs with heat-method geodesics; ``ulrssm``:
+    ``ours``: eval folders of the unordered test pairs with the workflow's geodesics (``preprocess.geodesics``); ``ulrssm``:
     eval folders of every ordered test pair (self-pairs included) with Dijkstra geodesics. Both
     means are pooled over all points of all pairs. ``published``: quoted figures to show beside
     them, ``{name: {"value": float, "source": str}}``.
@@ -461,7 +461,7 @@ def protocol_report(out_md: str | os.PathLike, out_csv: str | os.PathLike,
         writer.writerows(rows)
     lines = [f"# {dataset}: the two evaluation protocols", "",
              "Mean geodesic error (x 1e-3, units of sqrt(area)), pooled over all points of all pairs.", "",
-             f"| method | this project: {rows[0]['ours_pairs'] if rows else 0} unordered pairs, heat geodesics "
+             f"| method | this project: {rows[0]['ours_pairs'] if rows else 0} unordered pairs, its geodesics "
              f"| ULRSSM family: {rows[0]['ulrssm_pairs'] if rows else 0} ordered pairs incl. self, Dijkstra |",
              "|---|---:|---:|"]
     lines += [f"| {r['method']} (measured) | {1e3 * r['ours_mean']:.1f} | {1e3 * r['ulrssm_mean']:.1f} |" for r in rows]
