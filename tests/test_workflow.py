@@ -111,9 +111,12 @@ def test_unregistered_dataset_folder_gets_defaults(tmp_path):
 
 @pytest.mark.slow
 def test_preprocessing_then_full_run_on_synthetic_data(tmp_path):
-    config = small_config()
-    config["train"]["seeds"] = [0, 1]
-    project = make_project(tmp_path, config, with_package=True)
+    def seeded_config():
+        config = small_config()
+        config["train"]["seeds"] = [0, 1]
+        return config
+
+    project = make_project(tmp_path, seeded_config(), with_package=True)
     snakemake(project, "results/cache/synthetic.done")
     caches = sorted((project / "results" / "cache" / "synthetic").glob("*.h5"))
     assert len(caches) == 5
@@ -129,7 +132,7 @@ def test_preprocessing_then_full_run_on_synthetic_data(tmp_path):
     assert "Nothing to be done" in snakemake(project, "-n", "results/cache/synthetic.done").stdout
 
     # a descriptor parameter re-runs exactly the cache rule (not meshes or eigenbases)
-    config = small_config()
+    config = seeded_config()
     config["datasets"]["synthetic"]["preprocess"]["shot"]["radius"] = 0.2  # the dataset's own override
     (project / "config" / "config.yaml").write_text(yaml.safe_dump(config))
     assert planned_jobs(project, "results/cache/synthetic.done") == {"cache": 5, "dataset_cache": 1}
@@ -138,7 +141,7 @@ def test_preprocessing_then_full_run_on_synthetic_data(tmp_path):
     config["preprocess"]["k_eig"] = 35
     (project / "config" / "config.yaml").write_text(yaml.safe_dump(config))
     assert planned_jobs(project, "results/cache/synthetic.done") == {"spectral": 5, "cache": 5, "dataset_cache": 1}
-    (project / "config" / "config.yaml").write_text(yaml.safe_dump(small_config()))
+    (project / "config" / "config.yaml").write_text(yaml.safe_dump(seeded_config()))
     # editing a descriptor function re-runs exactly the cache rule; editing the eigen-solver, spectral too
     descriptors = project / "surfmnet" / "geometry" / "descriptors.py"
     original = descriptors.read_text()
