@@ -386,7 +386,7 @@ properties:
     default: {}
     properties:
       n_pairs: {type: [integer, "null"], minimum: 1, default: 60, description: "validation pairs per variant (null: all)"}
-      preset: {type: [string, "null"], default: quick, description: "schedule of every study run (null: the dataset's)"}
+      preset: {type: [string, "null"], default: study, description: "schedule of every study run (null: the dataset's)"}
       k_values:
         type: array
         items: {type: integer, minimum: 2}
