@@ -280,14 +280,22 @@ def test_diffusion_model_needs_its_operators(dataset, tmp_path):
         SurfmnetConfig(**{**DIFFUSION, "n_samples": 500})
 
 
-def test_sampled_coupling_is_the_full_term_when_every_vertex_is_drawn(dataset, operators):
-    from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
-    from surfmnet.methods.training import load_shapes, sample_batch
+@pytest.fixture(scope="module")
+def coupling_pair(dataset, operators):
+    """Two synthetic shapes as the diffusion backbone's training inputs (K = 20, WKS, 40 diffusion eigenpairs)."""
+    from surfmnet.methods.training import load_shapes
 
     root, caches, _ = dataset
     names = ["shape_000", "shape_001"]
-    shapes = load_shapes([caches[n] for n in names], 20, "wks", 100, torch.device("cpu"),
-                         [operators[n] for n in names], 40)
+    return load_shapes([caches[n] for n in names], 20, "wks", 100, torch.device("cpu"),
+                       [operators[n] for n in names], 40)
+
+
+def test_sampled_coupling_is_the_full_term_when_every_vertex_is_drawn(coupling_pair):
+    from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
+    from surfmnet.methods.training import sample_batch
+
+    shapes = coupling_pair
     V = min(len(s.mass) for s in shapes)
     losses = {}
     for samples in (0, V, V // 2):
@@ -303,16 +311,13 @@ def test_sampled_coupling_is_the_full_term_when_every_vertex_is_drawn(dataset, o
     assert np.isfinite(losses[V // 2]) and losses[V // 2] > 0
 
 
-def test_sampled_coupling_draws_vertices_and_passes_gradients(dataset, operators):
+def test_sampled_coupling_draws_vertices_and_passes_gradients(coupling_pair):
     """coupling_samples < V: the term changes with the draw, stays near the full term on average,
     and its gradient reaches the network."""
     from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
-    from surfmnet.methods.training import load_shapes, sample_batch
+    from surfmnet.methods.training import sample_batch
 
-    root, caches, _ = dataset
-    names = ["shape_000", "shape_001"]
-    shapes = load_shapes([caches[n] for n in names], 20, "wks", 100, torch.device("cpu"),
-                         [operators[n] for n in names], 40)
+    shapes = coupling_pair
     V = min(len(s.mass) for s in shapes)
     models = {}
     for samples in (0, V // 3):

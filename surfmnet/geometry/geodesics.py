@@ -77,11 +77,7 @@ def _solver(verts: np.ndarray, faces: np.ndarray, method: str) -> Callable[[int]
 
         return fmm
     if method == "exact":
-        try:
-            import pygeodesic.geodesic as geo
-        except ImportError:
-            raise ImportError(PYGEODESIC_MISSING) from None
-        algorithm = geo.PyGeodesicAlgorithmExact(verts, faces.astype(np.int32))
+        algorithm = _exact_algorithm(verts, faces)
 
         def exact(i: int) -> np.ndarray:
             dist, _ = algorithm.geodesicDistances(np.array([int(i)], dtype=np.int32), None)

@@ -92,17 +92,21 @@ def gt_file(wildcards):
     return [str(path)] if path is not None else []
 
 
+def training_source(wildcards):
+    """The dataset whose shapes the wildcards' networks train on: its own, or `train_from`'s."""
+    ds = dataset_of(wildcards)
+    return DATASETS[ds.train_from] if ds.train_from else ds
+
+
 def training_caches(wildcards, setting):
     """Caches a model of this dataset trains on: its own, or `train_from`'s (cross-dataset setting)."""
-    ds = dataset_of(wildcards)
-    source = DATASETS[ds.train_from] if ds.train_from else ds
+    source = training_source(wildcards)
     return cache_files(source.name, source.shapes_for(setting))
 
 
 def training_operators(wildcards, setting):
     """DiffusionNet operator files of the shapes a model trains on (as training_caches)."""
-    ds = dataset_of(wildcards)
-    source = DATASETS[ds.train_from] if ds.train_from else ds
+    source = training_source(wildcards)
     return operator_files(source.name, source.shapes_for(setting))
 
 
@@ -111,8 +115,7 @@ def monitored_shapes(wildcards, schedule):
     (its `monitor_every`), from the dataset the networks train on; None when the schedule does not monitor."""
     if not schedule.get("monitor_every"):
         return None
-    ds = dataset_of(wildcards)
-    source = DATASETS[ds.train_from] if ds.train_from else ds
+    source = training_source(wildcards)
     if len(source.val) < 2:
         raise ValueError(
             f"preset {schedule.get('name')!r} sets monitor_every, which needs at least two validation shapes of "
