@@ -130,6 +130,17 @@ studies:
       relu_bn_bf16: {<<: *relu_bn, precision: bf16}
       relu_bn_3_blocks_bf16: {<<: *relu_bn, n_blocks: 3, precision: bf16}
       relu_bn_1_block_bf16: {<<: *relu_bn, n_blocks: 1, precision: bf16}
+  # results/studies/<d>/schedule.md: the dataset's preset (null) against shorter schedules, a decaying
+  # learning rate, fewer samples per shape and early stopping on the validation shapes' unsupervised loss;
+  # each variant runs its own steps, with a snapshot evaluated every `snapshot_every` steps
+  schedule:
+    preset: null
+    snapshot_every: 2000
+    variants:
+      as_preset: {monitor_every: 250}                      # as is; logs the validation loss (never stops early)
+      cosine_4000: {n_steps: 4000, lr_schedule: cosine, warmup_steps: 200}
+      cosine_2000: {n_steps: 2000, lr_schedule: cosine, warmup_steps: 100}
+      cosine_4000_500_samples: {n_steps: 4000, lr_schedule: cosine, warmup_steps: 200, n_samples: 500}
 
 datasets:
   synthetic:

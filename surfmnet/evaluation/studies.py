@@ -371,11 +371,14 @@ def evaluate_snapshots(out_json: str | os.PathLike, snapshot_dir: str | os.PathL
 
 def training_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, out_png: str | os.PathLike,
                     curves: Mapping[str, str | os.PathLike], overrides: Mapping[str, Mapping[str, Any]],
-                    train_logs: Mapping[str, str | os.PathLike], dataset: str, schedule: str = "") -> list[dict[str, Any]]:
-    """The training study: each variant's error at the end of the common wall-clock budget, and its curve.
+                    train_logs: Mapping[str, str | os.PathLike], dataset: str, schedule: str = "",
+                    study: str = "training") -> list[dict[str, Any]]:
+    """The training study (every variant under one wall-clock budget) or the schedule study (each
+    variant's own steps): each variant's final error, its steps and time, and its curve.
 
     ``curves``: variant -> JSON of :func:`evaluate_snapshots`; ``overrides``: what each variant changes;
-    ``train_logs``: variant -> training CSV (steps and seconds per step).
+    ``train_logs``: variant -> training CSV (steps and seconds per step). The final model's step
+    (``model_step``) is below the steps run when early stopping kept an earlier checkpoint.
     """
     rows = []
     for name, path in curves.items():
@@ -385,24 +388,29 @@ def training_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, out_p
         steps = int(np.atleast_1d(log["step"])[-1])
         seconds = float(np.atleast_1d(log["seconds"])[-1])
         rows.append({"variant": name, "overrides": json.dumps(dict(overrides.get(name, {})), sort_keys=True),
-                     "steps": steps, "seconds_per_step": seconds / max(steps, 1), "mean": final["mean"],
+                     "steps": steps, "model_step": int(final["step"]), "minutes": seconds / 60,
+                     "seconds_per_step": seconds / max(steps, 1), "mean": final["mean"],
                      "p95": final["p95"], "max": final["max"], "curve": points})
     _add_ranks(rows, "mean", "rank")
     for r in rows:
         r.setdefault("rank", len(rows))
     with open(out_csv, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=["variant", "rank", "mean", "p95", "max", "steps", "seconds_per_step",
-                                                "overrides"])
+        writer = csv.DictWriter(fh, fieldnames=["variant", "rank", "mean", "p95", "max", "steps", "model_step",
+                                                "minutes", "seconds_per_step", "overrides"])
         writer.writeheader()
         writer.writerows({k: r[k] for k in writer.fieldnames} for r in rows)
-    lines = [f"# Training study: {dataset}", "", f"Schedule: {schedule}." if schedule else "", "",
-             "Each variant trains under the same wall-clock budget on the train split without its validation "
-             "shapes (no ground truth) and is evaluated on the same validation pairs (`surfmnet_sub`, no "
-             "refinement). Errors x 1e-3.", "",
-             "| rank | variant | mean | 95th | max | steps | s / step | changes |", "|---|---|---|---|---|---|---|---|"]
+    budget = ("under the same wall-clock budget" if study == "training"
+              else "for its own number of steps (early stopping may end it sooner and keep an earlier model)")
+    lines = [f"# {study.capitalize()} study: {dataset}", "", f"Schedule: {schedule}." if schedule else "", "",
+             f"Each variant trains {budget} on the train split without its validation shapes (no ground truth) "
+             "and is evaluated on the same validation pairs (`surfmnet_sub`, no refinement). Errors x 1e-3; "
+             "minutes: the training's wall-clock time; model step: the step of the evaluated model.", "",
+             "| rank | variant | mean | 95th | max | steps | model step | minutes | s / step | changes |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in sorted(rows, key=lambda r: r["rank"]):
         lines.append(f"| {r['rank']} | `{r['variant']}` | {_fmt3(r['mean'])} | {_fmt3(r['p95'])} | {_fmt3(r['max'])} "
-                     f"| {r['steps']} | {r['seconds_per_step']:.3f} | `{r['overrides']}` |")
+                     f"| {r['steps']} | {r['model_step']} | {r['minutes']:.1f} | {r['seconds_per_step']:.3f} "
+                     f"| `{r['overrides']}` |")
     Path(out_md).write_text("\n".join(lines) + "\n")
     fig, ax = _subplots(figsize=(6.5, 4.2), dpi=120)
     for r in sorted(rows, key=lambda r: r["rank"]):

@@ -47,15 +47,19 @@ def code(script):
     return code_version(Path(workflow.basedir) / "scripts" / f"{script}.py")
 
 
-def training_schedule(wildcards):
-    """The training study's base schedule and budget in words."""
-    training = config["studies"]["training"]
-    name = training["preset"]
-    chosen = named_preset(config, name, "studies.training.preset") if name else preset(wildcards)
+def training_schedule(wildcards, study="training"):
+    """The base schedule and budget of the training study (wall-clock) or the schedule study (steps), in words."""
+    settings = config["studies"][study]
+    name = settings["preset"]
+    chosen = named_preset(config, name, f"studies.{study}.preset") if name else preset(wildcards)
     sizes = k_sizes(wildcards, chosen)
+    if study == "training":
+        budget, n_pairs = f"{settings['seconds']:g} s per variant", settings["n_pairs"]
+    else:
+        budget, n_pairs = "each variant's own steps", len(study_pairs(dataset_of(wildcards)))
     return (
         f"from preset `{chosen['name']}` ({chosen['batch_size']} pairs x {chosen['n_samples']} vertices, "
-        f"K = {sizes['model']}), {training['seconds']:g} s per variant, {training['n_pairs']} test pairs"
+        f"K = {sizes['model']}, {chosen['n_steps']} steps), {budget}, {n_pairs} validation pairs"
     )
 
 
@@ -255,8 +259,9 @@ def optimisation_k(wildcards):
 def study_preset(wildcards):
     """The preset study variants train with: `studies.preset` (the training study:
     `studies.training.preset`), else the dataset's own."""
-    if getattr(wildcards, "study", None) == "training":
-        name, key = config["studies"]["training"]["preset"], "studies.training.preset"
+    study = getattr(wildcards, "study", None)
+    if study in ("training", "schedule"):
+        name, key = config["studies"][study]["preset"], f"studies.{study}.preset"
     else:
         name, key = config["studies"]["preset"], "studies.preset"
     return named_preset(config, name, key) if name else preset(wildcards)
@@ -324,14 +329,22 @@ def study_overrides(study, variant):
             max_seconds=config["studies"]["training"]["seconds"],
             n_steps=10**7,
         )
+    if study == "schedule":
+        # steps (not wall-clock) end every variant: a decaying learning rate needs its n_steps
+        return dict(config["studies"]["schedule"]["variants"][variant])
     if study == "correlation":
         return {}
     raise ValueError(f"unknown study {study!r}")
 
 
+def variant_schedule(wildcards):
+    """A study variant's schedule: its preset with the variant's overrides."""
+    return dict(study_preset(wildcards), **study_overrides(wildcards.study, wildcards.variant))
+
+
 def study_snapshots(study, n_steps):
-    """Snapshots a study variant of ``n_steps`` keeps: by steps (correlation; ablation: half-way, to
-    check that its ranking has settled) or by wall-clock time (training)."""
+    """Snapshots a study variant of ``n_steps`` keeps: by steps (correlation, schedule; ablation: half-way,
+    to check that its ranking has settled) or by wall-clock time (training)."""
     if study == "ablation":
         return {"every": max(1, n_steps // 2)}
     if study == "correlation":
@@ -339,6 +352,8 @@ def study_snapshots(study, n_steps):
     if study == "training":
         training = config["studies"]["training"]
         return {"seconds": training["seconds"] / training["snapshots"]}
+    if study == "schedule":
+        return {"every": config["studies"]["schedule"]["snapshot_every"]}
     return {}
 
 

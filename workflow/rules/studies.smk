@@ -3,6 +3,7 @@
 #   results/studies/<d>/k_sensitivity.png   K in config studies.k_values (supplementary figure)
 #   results/studies/<d>/correlation.png     unsupervised loss vs true error over training
 #   results/studies/<d>/training.md         loss conventions, initialisation and schedule under one budget
+#   results/studies/<d>/schedule.md         steps, learning-rate schedules, samples and early stopping (error vs time)
 #   results/studies/<d>/texture             texture-transfer pictures for a few test pairs
 # All train on the train split alone (not `val`) with `studies.preset` (else the dataset's preset) and the first
 # of `train.seeds`, and are evaluated on validation pairs (`split.val`), never on test pairs.
@@ -11,6 +12,7 @@
 use rule train as train_variant with:
     input:
         caches=lambda w: cache_files(w.dataset, dataset_of(w).train),
+        monitor=lambda w: monitor_caches(w, variant_schedule(w)),
     output:
         model="results/studies/{dataset}/{study}/{variant}/model.pt",
         log_csv="results/studies/{dataset}/{study}/{variant}/train.csv",
@@ -20,7 +22,7 @@ use rule train as train_variant with:
     benchmark:
         "results/benchmarks/{dataset}/studies/{study}/{variant}/train.tsv"
     wildcard_constraints:
-        study="ablation|k_sensitivity|training|correlation",
+        study="ablation|k_sensitivity|training|schedule|correlation",
     params:
         code=code("train"),
         model=config["model"],
@@ -80,7 +82,7 @@ rule evaluate_snapshots:
     benchmark:
         "results/benchmarks/{dataset}/studies/{study}/{variant}/evaluate_snapshots.tsv"
     wildcard_constraints:
-        study="ablation|training|correlation",
+        study="ablation|training|schedule|correlation",
     conda:
         "../envs/surfmnet.yaml"
     threads: 2
@@ -170,6 +172,36 @@ rule training_study:
         names=list(config["studies"]["training"]["variants"]),
         overrides=config["studies"]["training"]["variants"],
         schedule=lambda w: training_schedule(w),
+    script:
+        "../scripts/study_report.py"
+
+
+rule schedule_study:
+    input:
+        curves=lambda w: [
+            f"results/studies/{w.dataset}/schedule/{v}/curve.json" for v in config["studies"]["schedule"]["variants"]
+        ],
+        logs=lambda w: [
+            f"results/studies/{w.dataset}/schedule/{v}/train.csv" for v in config["studies"]["schedule"]["variants"]
+        ],
+    output:
+        md="results/studies/{dataset}/schedule.md",
+        csv="results/studies/{dataset}/schedule.csv",
+        png=report(
+            "results/studies/{dataset}/schedule.png",
+            caption="../report/schedule.rst",
+            category="Studies",
+            subcategory="{dataset}",
+        ),
+    log:
+        "logs/{dataset}/studies/schedule.log",
+    conda:
+        "../envs/surfmnet.yaml"
+    params:
+        code=code("study_report"),
+        names=list(config["studies"]["schedule"]["variants"]),
+        overrides=config["studies"]["schedule"]["variants"],
+        schedule=lambda w: training_schedule(w, "schedule"),
     script:
         "../scripts/study_report.py"
 

@@ -437,6 +437,21 @@ properties:
             default: {}
             additionalProperties: {type: object}
           preset: {type: [string, "null"], default: null, description: "base schedule (null: the dataset's)"}
+      schedule:
+        description: >-
+          the schedule study (results/studies/<d>/schedule.md) - variants of steps, learning-rate schedule,
+          samples and early stopping, each run for its own steps and evaluated on every study pair
+        type: object
+        additionalProperties: false
+        default: {}
+        properties:
+          snapshot_every: {type: integer, minimum: 1, default: 2000, description: steps between evaluated snapshots}
+          variants:
+            description: name -> overrides of model and schedule fields (the preset is `studies.schedule.preset`)
+            type: object
+            default: {}
+            additionalProperties: {type: object}
+          preset: {type: [string, "null"], default: null, description: "base schedule (null: the dataset's)"}
   datasets:
     type: object
     default: {}

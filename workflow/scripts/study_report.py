@@ -16,9 +16,10 @@ if snakemake.rule == "ablation_study":
 elif snakemake.rule == "k_sensitivity_study":
     run_rule(snakemake, k_sensitivity_report, out.png, out.csv, dict(zip(p.names, snakemake.input)), dataset,
              schedule=p.schedule)
-elif snakemake.rule == "training_study":
+elif snakemake.rule in ("training_study", "schedule_study"):
     run_rule(snakemake, training_report, out.md, out.csv, out.png, dict(zip(p.names, snakemake.input.curves)),
-             p.overrides, dict(zip(p.names, snakemake.input.logs)), dataset, schedule=p.schedule)
+             p.overrides, dict(zip(p.names, snakemake.input.logs)), dataset, schedule=p.schedule,
+             study=snakemake.rule.removesuffix("_study"))
 elif snakemake.rule == "remeshing_study":
     n = len(p.names)
     variants = {d: dict(zip(p.names, snakemake.input.variants[i * n:(i + 1) * n])) for i, d in enumerate(p.variants)}
