@@ -7,6 +7,7 @@ fly with the parameters the model was trained with (recorded in its checkpoint).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import os
 import sys
@@ -33,18 +34,20 @@ def _match_pair(args: argparse.Namespace) -> int:
         EvalShape,
         fmap_21_from_descriptors,
         learned_descriptors,
+        refined_map,
         set_inference_precision,
         write_map,
     )
-    from surfmnet.fmap.convert import p2p_from_fmap
-    from surfmnet.fmap.refine import icp_refine
     from surfmnet.geometry.operators import gradient_operators
     from surfmnet.methods.training import load_model, operators_from_arrays, pick_device
+    from surfmnet.workflow.specs import EvaluationSpec, PreprocessSpec
     from surfmnet.workflow.stages import preprocess_in_memory
 
     device = pick_device(args.device)
     model, state = load_model(args.model, device=device)
-    set_inference_precision(model, args.precision)
+    # the workflow's evaluation settings (EvaluationSpec's defaults are the schema's), as asked
+    evaluation = EvaluationSpec(icp_iters=args.icp, icp_samples=args.icp_samples or None, precision=args.precision)
+    set_inference_precision(model, evaluation.precision)
     extra = state.get("extra", {})
     pre = extra.get("preprocess", {})
     descriptor = extra.get("descriptor", "shot")
@@ -52,21 +55,19 @@ def _match_pair(args: argparse.Namespace) -> int:
     shapes = []
     t0 = time.perf_counter()
     diffusion = cfg.backbone == "diffusion"
+    trained = PreprocessSpec.from_params(pre)  # what the model's training caches were computed with
     # the training caches' basis size: WKS/HKS depend on it, and the diffusion backbone needs its own K
-    k = max(cfg.k_eig, int(pre.get("k", cfg.k_eig)), cfg.diffusion_k if diffusion else 0)
-    laplacian = match_laplacian(args.laplacian, pre.get("laplacian", "cotan"))
+    k = max(cfg.k_eig, trained.k if "k" in pre else cfg.k_eig, cfg.diffusion_k if diffusion else 0)
+    spec = dataclasses.replace(trained, k=k, laplacian=match_laplacian(args.laplacian, trained.laplacian))
     for path in (args.source, args.target):
-        data = preprocess_in_memory(path, k=k, laplacian=laplacian,
-                                    shot_radius=float(pre.get("shot_radius", 0.05)),
-                                    shot_bins=int(pre.get("shot_bins", 11)),
-                                    wks_energies=int(pre.get("wks_energies", 100)),
-                                    hks_times=int(pre.get("hks_times", 16)))
+        data = preprocess_in_memory(path, spec)
         if descriptor == "xyz":
             data["xyz"] = centred_xyz(data["verts"], data["mass"])
         feats = data[descriptor].astype(np.float32)
         if feats.shape[1] != cfg.in_dim:
             raise InputError(args.model, f"model expects {descriptor} width {cfg.in_dim}, the mesh gives {feats.shape[1]}")
-        s = EvalShape(str(path), data["evecs"], data["mass"], feats, None, evals=data["evals"])
+        # the model's basis: ICP and the point map read it (as the workflow's evaluation does)
+        s = EvalShape(str(path), data["evecs"][:, :cfg.k_eig], data["mass"], feats, None, evals=data["evals"])
         ops = None
         if diffusion:
             ops = operators_from_arrays(data, *gradient_operators(data["verts"], data["faces"]), cfg.diffusion_k)
@@ -76,10 +77,7 @@ def _match_pair(args: argparse.Namespace) -> int:
     s1, s2 = shapes
     with torch.no_grad():
         C_21 = fmap_21_from_descriptors(s1, s2, cfg.fmap_eps, cfg.k_eig, model)
-    if args.icp:
-        C_21 = icp_refine(C_21, s2.evecs[:, :cfg.k_eig], s1.evecs[:, :cfg.k_eig], n_iters=args.icp,
-                           n_samples=args.icp_samples or None)
-    p2p_12 = p2p_from_fmap(C_21, s2.evecs[:, :cfg.k_eig], s1.evecs[:, :cfg.k_eig])
+    _, p2p_12 = refined_map(C_21, s1, s2, "icp" if args.icp else None, evaluation)
     write_map(args.output, p2p_12)
     logger.info("wrote %s: %d source vertices -> target vertices (total %.2fs)", args.output, len(p2p_12),
                 time.perf_counter() - t0)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from helpers import deformed_sphere
 
+from surfmnet.workflow.specs import PreprocessSpec
 from surfmnet.workflow.stages import build_cache, compute_geodesics, compute_spectral, prepare_mesh
 
 REPO = Path(__file__).resolve().parents[1]
@@ -116,7 +117,7 @@ def dataset(tmp_path_factory):
         prepare_mesh(root / "data" / "off" / f"{name}.off", mesh_h5, dataset="synthetic", shape=name,
                      ground_truth="vts", gt_path=root / "data" / "corres" / f"{name}.vts")
         compute_spectral(mesh_h5, spec_h5, k=40)
-        build_cache(mesh_h5, spec_h5, cache_h5, shot_radius=0.15)  # ~600 vertices per unit area
+        build_cache(mesh_h5, spec_h5, cache_h5, PreprocessSpec(shot_radius=0.15))  # ~600 vertices per unit area
         caches[name] = cache_h5
         if name in TEST:
             geodesics[name] = root / f"{name}.geod.h5"

@@ -4,6 +4,7 @@
 import pytest
 import torch
 
+from surfmnet.workflow.specs import EvaluationSpec
 from surfmnet.evaluation.evaluate import set_inference_precision
 from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
 
@@ -39,12 +40,13 @@ def tta_model(dataset, tmp_path_factory):
     return path
 
 
-def _evaluate(method, model, dataset, pairs, out, **kw):
+def _evaluate(method, model, dataset, pairs, out, operator_paths=None, **spec):
     from surfmnet.evaluation.evaluate import evaluate_method
 
     _, caches, geodesics = dataset
     names = sorted({s for pair in pairs for s in pair})
-    timing = evaluate_method(method, model, {n: caches[n] for n in names}, geodesics, pairs, out, progress=False, **kw)
+    timing = evaluate_method(method, model, {n: caches[n] for n in names}, geodesics, pairs, out,
+                             EvaluationSpec(**spec), progress=False, operator_paths=operator_paths)
     return timing, {f"{a}__{b}": (out / "maps" / f"{a}__{b}.txt").read_text() for a, b in pairs}
 
 

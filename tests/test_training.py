@@ -10,6 +10,7 @@ import torch
 from helpers import quick_config
 
 from surfmnet.errors import InputError
+from surfmnet.workflow.specs import EvaluationSpec
 from surfmnet.evaluation.evaluate import evaluate_method
 from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
 from surfmnet.methods.training import load_model, save_checkpoint, train
@@ -122,7 +123,7 @@ def test_optimised_maps_use_their_own_basis_size(dataset, tmp_path):
     for method, k, expected in [("surfmnet_sub", 20, 30), ("fmap_ours_opt_sub", 20, 20), ("fmap_basic", 25, 25)]:
         out = tmp_path / method
         evaluate_method(method, None if method == "fmap_basic" else tmp_path / "m.pt", test_caches, geodesics,
-                        [TEST], out, k_eig=k, fmap_basic_iters=3, progress=False)
+                        [TEST], out, EvaluationSpec(fmap_k=k, fmap_basic_iters=3), progress=False)
         assert json.loads((out / "timing.json").read_text())["k_eig"] == expected, method
 
 

@@ -40,6 +40,7 @@ from surfmnet.methods.training import (
 )
 from surfmnet.methods.tta import adapt, pair_seed
 from surfmnet.networks.diffusionnet import ShapeOperators
+from surfmnet.workflow.specs import EvaluationSpec
 
 logger = logging.getLogger(__name__)
 
@@ -163,64 +164,75 @@ def single_threaded_blas(fn):
     return wrapper
 
 
+def refined_map(C_21: np.ndarray, s1: EvalShape, s2: EvalShape, refine: str | None,
+                spec: EvaluationSpec) -> tuple[np.ndarray, np.ndarray]:
+    """A functional map refined as a method's suffix asks, and the point map read from it.
+
+    ``C_21`` (K, K) maps functions on ``s2`` to ``s1``; ``refine``: None, ``icp`` (``spec.icp_iters``
+    iterations on ``spec.icp_samples`` vertices) or ``zo`` (ZoomOut up to ``spec.zoomout_k``).
+    Returns the refined C_21 and p2p_12 (V_1,), each source vertex's target vertex, from nearest
+    neighbours in ``spec.nn_precision``. The workflow's evaluation and ``surfmnet match`` call it.
+    """
+    nn_dtype = np.float32 if spec.nn_precision == "float32" else np.float64
+    if refine == "icp":
+        C_21 = icp_refine(C_21, s2.evecs, s1.evecs, n_iters=spec.icp_iters, dtype=nn_dtype,
+                          n_samples=spec.icp_samples, seed=spec.seed)
+    elif refine == "zo":
+        k_final = min(spec.zoomout_k or s1.evecs.shape[1], s1.evecs.shape[1], s2.evecs.shape[1])
+        C_21 = zoomout(C_21, s2.evecs, s1.evecs, mass_2=s1.mass, k_final=max(k_final, C_21.shape[0]),
+                       step=spec.zoomout_step)
+    elif refine is not None:
+        raise ValueError(f"unknown refinement {refine!r}: icp, zo or none")
+    return C_21, p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=nn_dtype)
+
+
 @single_threaded_blas
 def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_paths: dict[str, str | os.PathLike],
                     geodesic_paths: dict[str, str | os.PathLike], pairs: Sequence[tuple[str, str]],
-                    out_dir: str | os.PathLike, icp_iters: int = 10, icp_samples: int | None = None,
-                    device: str = "auto",
-                    descriptor: str = "shot", progress: bool = True, k_eig: int = 120,
-                    zoomout_k: int | None = None, zoomout_step: int = 5, fmap_basic_iters: int = 50,
-                    seed: int = 0, nn_precision: str = "float64", precision: str = "float32",
-                    operator_paths: dict[str, str | os.PathLike] | None = None, tta_steps: int = 10,
-                    tta_lr: float = 1e-4) -> dict[str, Any]:
+                    out_dir: str | os.PathLike, spec: EvaluationSpec = EvaluationSpec(), *, descriptor: str = "shot",
+                    device: str = "auto", progress: bool = True,
+                    operator_paths: dict[str, str | os.PathLike] | None = None) -> dict[str, Any]:
     """Maps (and errors where ground truth exists) of one method on the test pairs.
 
     Parameters
     ----------
     method : see :func:`parse_method`
     model_path : checkpoint of the method's network (None for ``fmap_basic``)
-    k_eig : basis size of ``fmap_basic`` and of the ``fmap_ours_opt_*`` optimisation (the
-        methods that solve for the map; the network's own maps use the checkpoint's K)
-    icp_samples : vertices each ICP iteration fits its map on (default: all; see
-        :func:`surfmnet.fmap.refine.icp_refine`)
-    zoomout_k, zoomout_step : final basis size (default: all stored) and step of ZoomOut (``_zo``)
-    fmap_basic_iters : L-BFGS iterations of the Fmap Basic optimisation (``fmap_*``)
-    nn_precision : ``float64`` (exact nearest neighbours) or ``float32`` (about twice as fast; see
-        :func:`surfmnet.fmap.convert.knn_query`) for the point maps and ICP
-    precision : ``float32``, ``bf16`` (the ResMLP feature network under bfloat16 autocast) or
-        ``auto`` (bf16 where the device has it natively; :func:`set_inference_precision`; the maps
-        are solved in float64 either way)
+    spec : how the maps are computed and refined (:class:`surfmnet.workflow.specs.EvaluationSpec`):
+        ``fmap_k`` is the basis size of ``fmap_basic`` and of the ``fmap_ours_opt_*`` optimisation
+        (the network's own maps use the checkpoint's K); ``nn_precision`` of the point maps and ICP
+        (float64: exact nearest neighbours; see :func:`surfmnet.fmap.convert.knn_query`);
+        ``precision`` of the ResMLP feature network (``float32``, ``bf16`` autocast, or ``auto``: bf16
+        where the device has it natively, :func:`set_inference_precision`; maps are solved in float64
+        either way); ``tta_steps``, ``tta_lr``: test-time adaptation of a ``_tta`` method, Adam steps on
+        each pair alone from the trained weights (restored after the pair), seeded by ``seed`` and the
+        pair's names (:func:`surfmnet.methods.tta.adapt`), batches as the model's training drew them
     descriptor : input descriptor of ``fmap_basic``; a trained model uses its checkpoint's
     operator_paths : per test shape, its operators file (models with the diffusion backbone)
-    tta_steps, tta_lr : test-time adaptation of a ``_tta`` method: Adam steps and learning rate on
-        each pair alone, from the trained weights (restored after the pair), seeded by ``seed`` and
-        the pair's names (:func:`surfmnet.methods.tta.adapt`); batches as the model's training drew
-        them. Ignored by the other methods.
 
     Writes into ``out_dir``: ``maps/<src>__<tgt>.txt``, ``pairs.csv`` (per pair:
     mean/p95/max error and seconds: ``seconds_tta`` of the adaptation, ``seconds_test`` of the
     descriptors and map, ``seconds_post`` of the refinement), ``errors.npz`` (all per-point errors,
     per pair offsets) and ``timing.json``. Geodesic matrices are streamed: one target at a time.
     """
-    spec = parse_method(method)
-    if nn_precision not in ("float32", "float64"):
-        raise ValueError(f"nn_precision must be float32 or float64, got {nn_precision!r}")
-    nn_dtype = np.float32 if nn_precision == "float32" else np.float64
+    parsed = parse_method(method)
+    nn_dtype = np.float32 if spec.nn_precision == "float32" else np.float64
+    k_eig, seed = spec.fmap_k, spec.seed
     out_dir = Path(out_dir)
     (out_dir / "maps").mkdir(parents=True, exist_ok=True)
     dev = pick_device(device)
     state: dict[str, Any] = {}
     model = None
-    if spec["model"] is not None:
+    if parsed["model"] is not None:
         if model_path is None:
             raise ValueError(f"method {method!r} needs a trained model")
         model, state = load_model(model_path, device=dev)
-        set_inference_precision(model, precision)
+        set_inference_precision(model, spec.precision)
         k, eps, in_dim = model.config.k_eig, model.config.fmap_eps, model.config.in_dim
         descriptor = state["train_config"].get("descriptor", descriptor)  # what the network was trained on
     else:
         k, eps, in_dim = k_eig, 1e-6, None
-    if spec["optimise"]:
+    if parsed["optimise"]:
         k = k_eig  # the optimisation needs no trained basis size: any K works on per-vertex descriptors
     diffusion = model is not None and model.config.backbone == "diffusion"
     if diffusion and operator_paths is None:
@@ -229,13 +241,13 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
                               model.config.diffusion_k if diffusion else 0)
 
     tta: dict[str, Any] | None = None
-    if spec["tta"]:
-        if model is None or spec["optimise"]:
+    if parsed["tta"]:
+        if model is None or parsed["optimise"]:
             raise ValueError(f"method {method!r}: test-time adaptation needs a network whose map is read from its "
                              "descriptors")
         trained = state.get("train_config", {})
         # batches as the model's training drew them (whole shapes for the diffusion backbone)
-        tta = {"steps": int(tta_steps), "lr": float(tta_lr), "batch_size": int(trained.get("batch_size", 1)),
+        tta = {"steps": spec.tta_steps, "lr": spec.tta_lr, "batch_size": int(trained.get("batch_size", 1)),
                "n_samples": int(trained.get("n_samples", model.config.n_samples)),
                "rotate": trained.get("descriptor", descriptor) == "xyz"}
         tensors = {name: shape_tensors(s, model.config.k_eig, dev) for name, s in shapes.items()}
@@ -250,12 +262,12 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
 
     def functional_maps(s1: EvalShape, s2: EvalShape) -> np.ndarray:
         """C_21 (maps functions on the target to the source), used for p2p_12."""
-        if not spec["optimise"]:
+        if not parsed["optimise"]:
             return fmap_21_from_descriptors(s1, s2, eps, k, model)
         n_desc = s1.learned.shape[1]
         channels = np.sort(rng.choice(n_desc, size=max(1, n_desc // 5), replace=False))
         _, C_21 = fmap_basic(s1.learned, s2.learned, s1.evecs[:, :k], s1.mass, s1.evals[:k], s2.evecs[:, :k],
-                             s2.mass, s2.evals[:k], n_iters=fmap_basic_iters, e4_channels=channels, eps=eps)
+                             s2.mass, s2.evals[:k], n_iters=spec.fmap_basic_iters, e4_channels=channels, eps=eps)
         return C_21
 
     rows, all_errors, offsets = [], [], [0]
@@ -290,18 +302,9 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
         p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=nn_dtype)
         test_seconds += time.perf_counter() - t
         post_seconds = 0.0
-        if spec["refine"] == "icp":
+        if parsed["refine"] is not None:
             t = time.perf_counter()
-            C_21 = icp_refine(C_21, s2.evecs, s1.evecs, n_iters=icp_iters, dtype=nn_dtype,
-                               n_samples=icp_samples, seed=seed)
-            p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=nn_dtype)
-            post_seconds = time.perf_counter() - t
-        elif spec["refine"] == "zo":
-            t = time.perf_counter()
-            k_final = min(zoomout_k or s1.evecs.shape[1], s1.evecs.shape[1], s2.evecs.shape[1])
-            C_21 = zoomout(C_21, s2.evecs, s1.evecs, mass_2=s1.mass, k_final=max(k_final, C_21.shape[0]),
-                           step=zoomout_step)
-            p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=nn_dtype)
+            C_21, p2p_12 = refined_map(C_21, s1, s2, parsed["refine"], spec)
             post_seconds = time.perf_counter() - t
         write_map(out_dir / "maps" / f"{src}__{tgt}.txt", p2p_12)
         row: dict[str, Any] = {"source": src, "target": tgt, "seconds_tta": tta_seconds, "seconds_test": test_seconds,
@@ -334,7 +337,8 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
     timing = {
         "method": method, "device": str(dev), "device_name": describe_device(dev), "n_pairs": len(rows),
         "n_evaluated": len(evaluated_pairs),
-        "k_eig": int(k), "nn_precision": nn_precision, "precision": precision, "icp_samples": icp_samples,
+        "k_eig": int(k), "nn_precision": spec.nn_precision, "precision": spec.precision,
+        "icp_samples": spec.icp_samples,
         "descriptor_seconds_per_shape": float(np.mean(pair_descriptor_seconds)) / 2 if pair_descriptor_seconds
         else descriptor_seconds,
         "test_seconds_per_pair": float(np.mean([r["seconds_test"] for r in rows])) if rows else 0.0,

@@ -16,6 +16,7 @@ import numpy as np
 from surfmnet.cache import FORMAT_VERSION, file_sha256, read_h5, write_h5
 from surfmnet.errors import InputError
 from surfmnet.geometry.mesh import load_mesh, normalise, read_vts, remap_corres, surface_area
+from surfmnet.workflow.specs import PreprocessSpec
 
 logger = logging.getLogger(__name__)
 
@@ -76,23 +77,49 @@ def _accepts_nonmanifold(laplacian: str) -> bool:
     return laplacian != "cotan"
 
 
+def spectral_arrays(verts: np.ndarray, faces: np.ndarray, *, k: int, laplacian: str,
+                    source: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+    """Laplace–Beltrami mass (V,), eigenvalues (k,) and eigenvectors (V, k) in float64, and the
+    Laplacian used (``laplacian: auto`` resolves per mesh); ``source`` names the mesh in errors."""
+    from surfmnet.geometry.spectral import eigenbasis, resolve_laplacian
+    from surfmnet.geometry.spectral import laplacian as build_laplacian
+
+    kind = resolve_laplacian(laplacian, faces, source)
+    if len(verts) <= k + 1:
+        raise InputError(source, f"mesh has {len(verts)} vertices, too few for k={k} eigenpairs")
+    L, mass = build_laplacian(verts, faces, kind=kind)
+    evals, evecs = eigenbasis(L, mass, k)
+    return mass, evals, evecs, kind
+
+
+def descriptor_arrays(verts: np.ndarray, faces: np.ndarray, evals: np.ndarray, evecs: np.ndarray,
+                      spec: PreprocessSpec) -> tuple[dict[str, np.ndarray], dict[str, float]]:
+    """Area-weighted vertex normals (V, 3), SHOT (V, 32 * bins), WKS and HKS of one shape under
+    ``spec``'s descriptor fields, and the seconds each took."""
+    from surfmnet.geometry.descriptors import hks, shot, vertex_normals, wks
+
+    timings = {}
+    t = time.perf_counter()
+    normals = vertex_normals(verts, faces)
+    shot_desc = shot(verts, faces, radius=spec.shot_radius, normals=normals, n_bins=spec.shot_bins)
+    timings["shot"] = time.perf_counter() - t
+    t = time.perf_counter()
+    wks_desc = wks(evals, evecs, n_energies=spec.wks_energies)
+    hks_desc = hks(evals, evecs, n_times=spec.hks_times)
+    timings["wks_hks"] = time.perf_counter() - t
+    return {"normals": normals, "shot": shot_desc, "wks": wks_desc, "hks": hks_desc}, timings
+
+
 def compute_spectral(mesh_h5: str | os.PathLike, out_path: str | os.PathLike, *, k: int,
                      laplacian: str = "cotan") -> dict[str, Any]:
     """Laplace–Beltrami operator and its first ``k`` eigenpairs, computed in float64.
 
     ``laplacian: auto`` records the Laplacian the mesh got as ``laplacian_used``."""
-    from surfmnet.geometry.spectral import eigenbasis, resolve_laplacian
-    from surfmnet.geometry.spectral import laplacian as build_laplacian
-
     t0 = time.perf_counter()
     data, attrs = read_h5(mesh_h5, ["verts", "faces"])
     faces = data["faces"].astype(np.int64)
-    kind = resolve_laplacian(laplacian, faces, attrs.get("source_file", mesh_h5))
-    L, mass = build_laplacian(data["verts"], faces, kind=kind)
-    if len(data["verts"]) <= k + 1:
-        raise InputError(attrs.get("source_file", mesh_h5),
-                         f"mesh has {len(data['verts'])} vertices, too few for k={k} eigenpairs")
-    evals, evecs = eigenbasis(L, mass, k)
+    mass, evals, evecs, kind = spectral_arrays(data["verts"], faces, k=k, laplacian=laplacian,
+                                               source=attrs.get("source_file", mesh_h5))
     write_h5(out_path, {"mass": mass, "evals": evals, "evecs": evecs},
              {"format_version": FORMAT_VERSION,
               "params": {"k": k, "laplacian": laplacian, **({"laplacian_used": kind} if laplacian == "auto" else {})}},
@@ -102,30 +129,20 @@ def compute_spectral(mesh_h5: str | os.PathLike, out_path: str | os.PathLike, *,
     return {"seconds": seconds}
 
 
-def build_cache(mesh_h5: str | os.PathLike, spectral_h5: str | os.PathLike, out_path: str | os.PathLike, *,
-                shot_radius: float = 0.05, shot_bins: int = 11, wks_energies: int = 100, hks_times: int = 16) -> dict[str, Any]:
-    """Descriptors (SHOT on area-weighted vertex normals, WKS, HKS) and the final per-shape cache."""
-    from surfmnet.geometry.descriptors import hks, shot, vertex_normals, wks
-
+def build_cache(mesh_h5: str | os.PathLike, spectral_h5: str | os.PathLike, out_path: str | os.PathLike,
+                spec: PreprocessSpec) -> dict[str, Any]:
+    """Descriptors (SHOT on area-weighted vertex normals, WKS, HKS; ``spec``'s descriptor fields) and the
+    final per-shape cache, which records every preprocessing parameter (``params``)."""
     t0 = time.perf_counter()
     mesh, mesh_attrs = read_h5(mesh_h5)
-    spec, spec_attrs = read_h5(spectral_h5, ["mass", "evals", "evecs"])
+    spec_data, spec_attrs = read_h5(spectral_h5, ["mass", "evals", "evecs"])
     verts, faces = mesh["verts"], mesh["faces"].astype(np.int64)
-    timings = {}
-    t = time.perf_counter()
-    normals = vertex_normals(verts, faces)
-    shot_desc = shot(verts, faces, radius=shot_radius, normals=normals, n_bins=shot_bins)
-    timings["shot"] = time.perf_counter() - t
-    t = time.perf_counter()
-    wks_desc = wks(spec["evals"], spec["evecs"], n_energies=wks_energies)
-    hks_desc = hks(spec["evals"], spec["evecs"], n_times=hks_times)
-    timings["wks_hks"] = time.perf_counter() - t
-    datasets = {"verts": verts, "faces": mesh["faces"], "mass": spec["mass"], "evals": spec["evals"],
-                "evecs": spec["evecs"], "normals": normals, "shot": shot_desc, "wks": wks_desc, "hks": hks_desc}
+    descriptors, timings = descriptor_arrays(verts, faces, spec_data["evals"], spec_data["evecs"], spec)
+    datasets = {"verts": verts, "faces": mesh["faces"], "mass": spec_data["mass"], "evals": spec_data["evals"],
+                "evecs": spec_data["evecs"], **descriptors}
     if "corres" in mesh:
         datasets["corres"] = mesh["corres"]
-    params = {**mesh_attrs.get("params", {}), **spec_attrs.get("params", {}),
-              "shot_radius": shot_radius, "shot_bins": shot_bins, "wks_energies": wks_energies, "hks_times": hks_times}
+    params = {**mesh_attrs.get("params", {}), **spec_attrs.get("params", {}), **spec.descriptor_params()}
     attrs = {k: v for k, v in mesh_attrs.items() if k != "params"}
     attrs.update({"format_version": FORMAT_VERSION, "params": params})
     write_h5(out_path, datasets, attrs)
@@ -185,24 +202,14 @@ def generate_synthetic_shape(out_dir: str | os.PathLike, index: int, *, n_vertic
     write_shape(Path(out_dir), f"shape_{index:03d}", verts, faces, corres)
 
 
-def preprocess_in_memory(mesh_path: str | os.PathLike, *, k: int, laplacian: str = "cotan", shot_radius: float = 0.05,
-                         shot_bins: int = 11, wks_energies: int = 100, hks_times: int = 16) -> dict[str, np.ndarray]:
-    """All preprocessing of one mesh file without writing files (for ``surfmnet match``).
-    ``laplacian``: a ``preprocess.laplacian`` choice (``auto``: see ``resolve_laplacian``).
+def preprocess_in_memory(mesh_path: str | os.PathLike, spec: PreprocessSpec) -> dict[str, np.ndarray]:
+    """All preprocessing of one mesh file under ``spec`` without writing files (for ``surfmnet match``):
+    the same functions as the ``prepare_mesh`` (no remeshing), ``spectral`` and ``cache`` rules.
 
-    Returns verts, faces, mass, evals, evecs, shot, wks, hks as float64/int64 arrays.
+    Returns verts, faces, mass, evals, evecs, normals, shot, wks, hks as float64/int64 arrays.
     """
-    from surfmnet.geometry.descriptors import hks, shot, vertex_normals, wks
-    from surfmnet.geometry.spectral import eigenbasis, resolve_laplacian
-    from surfmnet.geometry.spectral import laplacian as build_laplacian
-
-    mesh = load_mesh(mesh_path, allow_nonmanifold=_accepts_nonmanifold(laplacian))
+    mesh = load_mesh(mesh_path, allow_nonmanifold=_accepts_nonmanifold(spec.laplacian))
     verts, _, _ = normalise(mesh.verts, mesh.faces)
-    if len(verts) <= k + 1:
-        raise InputError(mesh_path, f"mesh has {len(verts)} vertices, too few for k={k} eigenpairs")
-    L, mass = build_laplacian(verts, mesh.faces, kind=resolve_laplacian(laplacian, mesh.faces, mesh_path))
-    evals, evecs = eigenbasis(L, mass, k)
-    normals = vertex_normals(verts, mesh.faces)
-    return {"verts": verts, "faces": mesh.faces, "mass": mass, "evals": evals, "evecs": evecs,
-            "shot": shot(verts, mesh.faces, radius=shot_radius, normals=normals, n_bins=shot_bins),
-            "wks": wks(evals, evecs, n_energies=wks_energies), "hks": hks(evals, evecs, n_times=hks_times)}
+    mass, evals, evecs, _ = spectral_arrays(verts, mesh.faces, k=spec.k, laplacian=spec.laplacian, source=mesh_path)
+    descriptors, _ = descriptor_arrays(verts, mesh.faces, evals, evecs, spec)
+    return {"verts": verts, "faces": mesh.faces, "mass": mass, "evals": evals, "evecs": evecs, **descriptors}

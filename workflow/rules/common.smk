@@ -28,6 +28,7 @@ from surfmnet.workflow.settings import (  # noqa: E402
     named_preset,
 )
 from surfmnet.evaluation.studies import ABLATION_VARIANTS, describe_schedule, variant_slug  # noqa: E402
+from surfmnet.workflow.specs import EvaluationSpec  # noqa: E402
 
 check_config(config)
 
@@ -254,6 +255,17 @@ def diffusion_preset(wildcards):
 def optimisation_k(wildcards):
     """Basis size of the fmap_* optimisation; other methods read K from their checkpoint."""
     return k_sizes(wildcards)["fmap"]
+
+
+def evaluation_spec(wildcards, seed=None):
+    """The evaluation record (EvaluationSpec, as plain values) of the wildcards' dataset: the
+    `evaluate` section with its basis sizes resolved, seeded by the wildcards' seed (or ``seed``)."""
+    return EvaluationSpec.from_config(
+        config["evaluate"],
+        fmap_k=optimisation_k(wildcards),
+        zoomout_k=k_sizes(wildcards)["zoomout"],
+        seed=int(wildcards.seed) if seed is None else seed,
+    ).as_dict()
 
 
 def study_preset(wildcards):

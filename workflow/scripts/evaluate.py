@@ -7,6 +7,7 @@ import torch
 
 from surfmnet.evaluation.evaluate import evaluate_method
 from surfmnet.workflow.glue import run_rule
+from surfmnet.workflow.specs import EvaluationSpec
 
 torch.set_num_threads(snakemake.threads)
 p = snakemake.params
@@ -17,10 +18,6 @@ model = ([model] if isinstance(model, str) else list(model or [])) or [None]
 operators = list(snakemake.input.get("operators", None) or [])
 operators = dict(zip(p.test, operators)) if operators else None  # the diffusion backbone's
 method = p.get("method") or snakemake.wildcards.method  # study variants name theirs in params
-run_rule(snakemake, evaluate_method, method, model[0], caches, geodesics,
-         [tuple(pair) for pair in p.pairs], snakemake.output[0], icp_iters=p.icp_iters, icp_samples=p.icp_samples,
-         device=p.device,
-         descriptor=p.descriptor, k_eig=p.k_eig, zoomout_k=p.zoomout.get("k_final"),
-         zoomout_step=p.zoomout.get("step", 5), fmap_basic_iters=p.fmap_basic_iters, nn_precision=p.nn_precision,
-         precision=p.precision, seed=p.get("seed", 0), tta_steps=p.tta["steps"], tta_lr=p.tta["lr"],
-         operator_paths=operators)
+spec = EvaluationSpec(**p.evaluation)
+run_rule(snakemake, evaluate_method, method, model[0], caches, geodesics, [tuple(pair) for pair in p.pairs],
+         snakemake.output[0], spec, descriptor=p.descriptor, device=p.device, operator_paths=operators)

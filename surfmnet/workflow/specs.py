@@ -1,0 +1,104 @@
+"""Torch-free run records: what a shape was preprocessed with and how a method is evaluated.
+
+Each is built once from the validated workflow config (or from what a cache or checkpoint
+recorded) and passed whole to the package functions, which keep no defaults of their own.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+
+@dataclass(frozen=True)
+class PreprocessSpec:
+    """The preprocessing of one shape (the config's ``preprocess`` section, less geodesics).
+
+    The defaults are the schema's (``workflow/schemas/config.schema.yaml``; a test keeps them equal).
+    ``k``: eigenpairs stored; ``laplacian``: cotan | robust | auto; ``shot_radius``: SHOT support
+    radius / sqrt(area); ``shot_bins``: SHOT bins per sector; ``wks_energies``, ``hks_times``:
+    WKS and HKS sizes.
+    """
+
+    k: int = 150
+    laplacian: str = "cotan"
+    shot_radius: float = 0.05
+    shot_bins: int = 11
+    wks_energies: int = 100
+    hks_times: int = 16
+
+    @classmethod
+    def from_config(cls, preprocess: Mapping[str, Any]) -> PreprocessSpec:
+        """From a validated ``preprocess`` section (global, or a dataset's after its overrides), or
+        the part of it a rule depends on (the ``cache`` rule: ``shot``, ``wks``, ``hks``)."""
+        values: dict[str, Any] = {}
+        if "k_eig" in preprocess:
+            values["k"] = int(preprocess["k_eig"])
+        if "laplacian" in preprocess:
+            values["laplacian"] = str(preprocess["laplacian"])
+        if "shot" in preprocess:
+            values.update(shot_radius=float(preprocess["shot"]["radius"]), shot_bins=int(preprocess["shot"]["n_bins"]))
+        if "wks" in preprocess:
+            values["wks_energies"] = int(preprocess["wks"]["n_energies"])
+        if "hks" in preprocess:
+            values["hks_times"] = int(preprocess["hks"]["n_times"])
+        return cls(**values)
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any]) -> PreprocessSpec:
+        """From the ``params`` a cache recorded (a checkpoint keeps its first training shape's);
+        fields the record lacks (older caches) take the defaults."""
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in params.items() if k in names})
+
+    def descriptor_params(self) -> dict[str, Any]:
+        """The fields the descriptors depend on (what a cache records beside the spectral ones)."""
+        return {"shot_radius": self.shot_radius, "shot_bins": self.shot_bins, "wks_energies": self.wks_energies,
+                "hks_times": self.hks_times}
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class EvaluationSpec:
+    """How a method's maps are computed and refined (the config's ``evaluate`` section).
+
+    The defaults are the schema's (a test keeps them equal). ``fmap_k``: basis size of the methods
+    that solve for the map (``fmap_basic``, ``fmap_ours_opt_*``); ``zoomout_k``: ZoomOut's final
+    size (None: every stored eigenfunction); ``seed``: ICP sampling, the E4 channels of the
+    optimisation and, with each pair's names, test-time adaptation.
+    """
+
+    icp_iters: int = 10
+    icp_samples: int | None = 1000
+    nn_precision: str = "float32"
+    precision: str = "auto"
+    zoomout_k: int | None = 120
+    zoomout_step: int = 5
+    fmap_basic_iters: int = 50
+    fmap_k: int = 120
+    tta_steps: int = 10
+    tta_lr: float = 1e-4
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.nn_precision not in ("float32", "float64"):
+            raise ValueError(f"nn_precision must be float32 or float64, got {self.nn_precision!r}")
+
+    @classmethod
+    def from_config(cls, evaluate: Mapping[str, Any], **resolved: Any) -> EvaluationSpec:
+        """From a validated ``evaluate`` section; ``resolved``: fields the workflow resolves per
+        dataset (``fmap_k``, ``zoomout_k``: basis sizes clamped to the stored eigenpairs; ``seed``)."""
+        values = {"icp_iters": int(evaluate["icp_iters"]), "icp_samples": evaluate["icp_samples"],
+                  "nn_precision": str(evaluate["nn_precision"]), "precision": str(evaluate["precision"]),
+                  "zoomout_k": evaluate["zoomout"]["k_final"], "zoomout_step": int(evaluate["zoomout"]["step"]),
+                  "fmap_basic_iters": int(evaluate["fmap_basic_iters"]),
+                  "tta_steps": int(evaluate["tta"]["steps"]), "tta_lr": float(evaluate["tta"]["lr"])}
+        if evaluate.get("fmap_k") is not None:
+            values["fmap_k"] = int(evaluate["fmap_k"])
+        return cls(**{**values, **resolved})
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)

@@ -1,0 +1,63 @@
+"""Run records: the preprocessing record's defaults are the schema's, and a cache's recorded
+parameters read back into the record its descriptors were computed with."""
+
+from pathlib import Path
+
+import yaml
+
+from surfmnet.cache import read_h5
+import pytest
+
+from surfmnet.workflow.specs import EvaluationSpec, PreprocessSpec
+
+SCHEMA = Path(__file__).resolve().parents[1] / "workflow/schemas/config.schema.yaml"
+
+
+def _section_defaults(name: str) -> dict:
+    """A schema section with every default filled in, one level of nested objects deep (as
+    snakemake's validate fills them)."""
+    section = yaml.safe_load(SCHEMA.read_text())["properties"][name]["properties"]
+    return {key: ({k: v["default"] for k, v in prop["properties"].items() if "default" in v}
+                  if prop.get("type") == "object" else prop.get("default"))
+            for key, prop in section.items()}
+
+
+def _preprocess_defaults() -> dict:
+    return _section_defaults("preprocess")
+
+
+def test_preprocess_record_defaults_are_the_schema_defaults():
+    assert PreprocessSpec.from_config(_preprocess_defaults()) == PreprocessSpec()
+
+
+def test_a_partial_section_keeps_the_other_fields_at_their_defaults():
+    spec = PreprocessSpec.from_config({"shot": {"radius": 0.12, "n_bins": 9}})
+    assert (spec.shot_radius, spec.shot_bins) == (0.12, 9)
+    assert spec.k == PreprocessSpec().k and spec.wks_energies == PreprocessSpec().wks_energies
+
+
+def test_a_cache_records_the_spec_it_was_built_with(dataset):
+    """The fixture dataset's caches were built with shot_radius 0.15 and 40 eigenpairs: the record
+    read back from a cache (as ``surfmnet match`` reads its model's) says so."""
+    _, caches, _ = dataset
+    cache = next(iter(caches.values()))
+    _, attrs = read_h5(cache, [])
+    spec = PreprocessSpec.from_params(attrs["params"])
+    assert spec.shot_radius == 0.15 and spec.k == 40
+    assert spec.descriptor_params() == {"shot_radius": 0.15, "shot_bins": 11, "wks_energies": 100, "hks_times": 16}
+    assert PreprocessSpec.from_params({"unknown": 1, "shot_bins": 7}) == PreprocessSpec(shot_bins=7)
+
+
+def test_evaluation_record_defaults_are_the_schema_defaults():
+    assert EvaluationSpec.from_config(_section_defaults("evaluate")) == EvaluationSpec()
+
+
+def test_resolved_fields_override_the_section():
+    spec = EvaluationSpec.from_config(_section_defaults("evaluate"), fmap_k=30, zoomout_k=80, seed=2)
+    assert (spec.fmap_k, spec.zoomout_k, spec.seed) == (30, 80, 2)
+    assert EvaluationSpec(**spec.as_dict()) == spec  # travels through a rule's params as plain values
+
+
+def test_nearest_neighbour_precision_is_checked():
+    with pytest.raises(ValueError, match="nn_precision"):
+        EvaluationSpec(nn_precision="float16")
