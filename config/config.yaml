@@ -26,14 +26,14 @@ preprocess:
 
 train:
   preset: cpu               # a key of `presets` below
-  seeds: [0]                # one model per seed for every trained method; the README's tables use [0, 1, 2]
+  seeds: [0]                # one model per seed for every trained method; tables: mean and std over seeds
   descriptor: shot          # shot | wks | hks: input descriptors of the network
   # the supervised FMNet baseline trains with the dataset's preset, capped at this many seconds
-  # (a SURFMNet training's budget: its steps cost more, see the README's baselines)
+  # (a SURFMNet training's budget: its steps cost more; docs/results.md, "Baselines and refinements")
   fmnet_max_seconds: 900
 
 # Training schedules (any `model` field may be overridden per preset). `paper` is the published
-# one (meant for a GPU); `cpu` is chosen by the training study (README, "Choosing the CPU preset");
+# one (meant for a GPU); `cpu` is chosen by the training study (docs/results.md, "Choosing the CPU preset");
 # `quick` is for studies and the synthetic main job; `smoke` is for tests.
 presets:
   # paper: the published schedule and the paper's reading of the loss (the `model` section: all four
@@ -48,7 +48,7 @@ presets:
   # the training study's variants
   cpu_paper: {batch_size: 4, n_steps: 1000, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 100}
   # diffusion_cpu: the DiffusionNet methods' schedule (whole shapes, one pair per step, n_steps or
-  # max_seconds of wall-clock, whichever comes first; README,
+  # max_seconds of wall-clock, whichever comes first; docs/results.md,
   # "DiffusionNet backbone")
   diffusion_cpu: {batch_size: 1, n_steps: 1800, max_seconds: 1140, lr: 1.0e-3, n_samples: 0, checkpoint_every: 100}
   # study: the cpu preset's loss and network on a short schedule, for the ablation / K / correlation studies
@@ -74,7 +74,7 @@ diffusion:
           fmap_lambda: 0.01, coupling_weight: 1000.0, coupling_samples: 2500}
 
 evaluate:
-  # opt-in (seconds per pair on a CPU, see the README): `_zo` (ZoomOut), the baselines fmap_basic,
+  # opt-in (costly per pair on a CPU; timings in docs/results.md): `_zo` (ZoomOut), the baselines fmap_basic,
   # fmap_ours_opt_sub, fmap_ours_opt_all, fmnet; `_icp`/`_zo` of any base; `_tta` (test-time
   # adaptation, before any refinement: surfmnet_sub_tta_icp) of surfmnet_* and diffusion_*
   methods: [surfmnet_sub, surfmnet_sub_icp, surfmnet_all, surfmnet_all_icp]
@@ -91,7 +91,7 @@ evaluate:
 
 # Opt-in studies: snakemake --cores 2 results/studies/<dataset>/{ablation.md,k_sensitivity.png,correlation.png,texture}
 studies:
-  n_pairs: 60               # test pairs each study variant is evaluated on (null: all)
+  n_pairs: 60               # validation pairs each study variant is evaluated on (null: all)
   # Schedule of every ablation / K / correlation run (null: the dataset's preset). `study` keeps the
   # 16 runs of the ablation and K studies short on a CPU; the studies compare variants under one
   # short schedule, so their absolute errors are above the main table's (use `paper` on a GPU).
@@ -107,7 +107,7 @@ studies:
     methods: [diffusion_sub, surfmnet_sub]
   # results/studies/<d>/training.md: variants of the loss conventions, initialisation and schedule,
   # each trained for `seconds` of wall-clock time from `preset` (null: the dataset's) and evaluated
-  # on the first `n_pairs` test pairs; each entry overrides model / preset fields
+  # on the first `n_pairs` validation pairs; each entry overrides model / preset fields
   training:
     seconds: 300
     n_pairs: 15
@@ -145,7 +145,8 @@ studies:
 datasets:
   synthetic:
     generator: {n_shapes: 12, n_vertices: 1000, seed: 0}
-    # ~1000 vertices per unit area: a 5% radius would hold ~8 vertices; 12% holds ~45, as 5% does at 5k
+    # a wider SHOT radius for the coarse synthetic shapes, so it holds about as many vertices as the
+    # default does on the 5k-vertex benchmarks (config/README.md, "The synthetic dataset's SHOT radius")
     preprocess: {shot: {radius: 0.12}}
     preset: quick             # the default main job: a few minutes on a laptop
     ground_truth: vts

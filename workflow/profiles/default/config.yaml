@@ -4,7 +4,8 @@ printshellcmds: false
 keep-going: false
 rerun-incomplete: true
 rerun-triggers: [mtime, params, input, software-env, code]
-# The ILP scheduler, re-run every second while a job waits for cores (the default 100/1s rate limit),
-# took a third of a core beside a 2-thread training (0.18 s per step instead of 0.12); greedy on a 10 s cycle idles.
+# The greedy scheduler on a 10 s cycle instead of the ILP one re-run every second (the default 100/1s rate
+# limit) while a job waits for cores, which takes CPU from a training beside it (config/README.md;
+# measured in docs/results.md, "Precision, threads and scheduling").
 scheduler: greedy
 max-jobs-per-timespan: 100/10s
