@@ -181,7 +181,7 @@ properties:
         default: 900
         description: >
           wall-clock cap of the supervised FMNet baseline's training, on top of its preset (its steps
-          cost more than SURFMNet's, README "Baselines"; null - the preset's own budget)
+          cost more than SURFMNet's, docs/results.md "Baselines and refinements"; null - the preset's own budget)
   presets:
     description: training schedules by name; each may also override any `model` field
     type: object
