@@ -40,7 +40,7 @@ def _match_pair(args: argparse.Namespace) -> int:
     )
     from surfmnet.geometry.operators import gradient_operators
     from surfmnet.methods.training import load_model, operators_from_arrays, pick_device
-    from surfmnet.workflow.specs import EvaluationSpec, PreprocessSpec
+    from surfmnet.specs import EvaluationSpec, PreprocessSpec
     from surfmnet.workflow.stages import preprocess_in_memory
 
     device = pick_device(args.device)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from helpers import deformed_sphere
 
-from surfmnet.workflow.specs import PreprocessSpec
+from surfmnet.specs import PreprocessSpec
 from surfmnet.workflow.stages import build_cache, compute_geodesics, compute_spectral, prepare_mesh
 
 REPO = Path(__file__).resolve().parents[1]

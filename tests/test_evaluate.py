@@ -4,9 +4,9 @@
 import pytest
 import torch
 
-from surfmnet.workflow.specs import EvaluationSpec
 from surfmnet.evaluation.evaluate import set_inference_precision
 from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
+from surfmnet.specs import EvaluationSpec
 
 
 def test_inference_precision_applies_to_the_resmlp_network_only():

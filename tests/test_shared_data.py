@@ -10,7 +10,7 @@ def test_faust_r_pair_end_to_end(tmp_path):
     from surfmnet.cache import read_h5
     from surfmnet.evaluation.metrics import geodesic_error
     from surfmnet.fmap.convert import fmap_from_p2p, p2p_from_fmap
-    from surfmnet.workflow.specs import PreprocessSpec
+    from surfmnet.specs import PreprocessSpec
     from surfmnet.workflow.stages import build_cache, compute_geodesics, compute_spectral, prepare_mesh
 
     root = shared_path("FAUST_r")

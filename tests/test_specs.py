@@ -3,12 +3,11 @@ parameters read back into the record its descriptors were computed with."""
 
 from pathlib import Path
 
+import pytest
 import yaml
 
 from surfmnet.cache import read_h5
-import pytest
-
-from surfmnet.workflow.specs import EvaluationSpec, PreprocessSpec
+from surfmnet.specs import EvaluationSpec, PreprocessSpec
 
 SCHEMA = Path(__file__).resolve().parents[1] / "workflow/schemas/config.schema.yaml"
 

@@ -7,13 +7,12 @@ import numpy as np
 import pytest
 
 from surfmnet.evaluation.studies import (
-    ABLATION_VARIANTS,
     ablation_report,
     correlation_report,
-    describe_schedule,
     k_sensitivity_report,
     rank_agreement,
 )
+from surfmnet.workflow.study_specs import ABLATION_VARIANTS, describe_schedule
 
 
 def _eval_dir(root, name, mean):

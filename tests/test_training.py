@@ -10,10 +10,10 @@ import torch
 from helpers import quick_config
 
 from surfmnet.errors import InputError
-from surfmnet.workflow.specs import EvaluationSpec
 from surfmnet.evaluation.evaluate import evaluate_method
 from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
 from surfmnet.methods.training import load_model, save_checkpoint, train
+from surfmnet.specs import EvaluationSpec
 
 N_SHAPES, TEST = 6, ("shape_004", "shape_005")
 
@@ -103,7 +103,7 @@ def test_incompatible_inputs_are_named(dataset, tmp_path):
 
 
 def test_pair_loss_vanishes_on_a_shape_matched_to_itself(dataset, tmp_path):
-    from surfmnet.evaluation.studies import pair_losses
+    from surfmnet.evaluation.study_runs import pair_losses
 
     _, caches, _ = dataset
     model = SURFMNet(SurfmnetConfig(**MODEL, in_dim=352))

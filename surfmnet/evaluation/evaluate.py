@@ -40,7 +40,7 @@ from surfmnet.methods.training import (
 )
 from surfmnet.methods.tta import adapt, pair_seed
 from surfmnet.networks.diffusionnet import ShapeOperators
-from surfmnet.workflow.specs import EvaluationSpec
+from surfmnet.specs import EvaluationSpec
 
 logger = logging.getLogger(__name__)
 
@@ -189,7 +189,7 @@ def refined_map(C_21: np.ndarray, s1: EvalShape, s2: EvalShape, refine: str | No
 @single_threaded_blas
 def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_paths: dict[str, str | os.PathLike],
                     geodesic_paths: dict[str, str | os.PathLike], pairs: Sequence[tuple[str, str]],
-                    out_dir: str | os.PathLike, spec: EvaluationSpec = EvaluationSpec(), *, descriptor: str = "shot",
+                    out_dir: str | os.PathLike, spec: EvaluationSpec | None = None, *, descriptor: str = "shot",
                     device: str = "auto", progress: bool = True,
                     operator_paths: dict[str, str | os.PathLike] | None = None) -> dict[str, Any]:
     """Maps (and errors where ground truth exists) of one method on the test pairs.
@@ -198,7 +198,8 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
     ----------
     method : see :func:`parse_method`
     model_path : checkpoint of the method's network (None for ``fmap_basic``)
-    spec : how the maps are computed and refined (:class:`surfmnet.workflow.specs.EvaluationSpec`):
+    spec : how the maps are computed and refined (:class:`surfmnet.specs.EvaluationSpec`; None: its
+        defaults, the schema's):
         ``fmap_k`` is the basis size of ``fmap_basic`` and of the ``fmap_ours_opt_*`` optimisation
         (the network's own maps use the checkpoint's K); ``nn_precision`` of the point maps and ICP
         (float64: exact nearest neighbours; see :func:`surfmnet.fmap.convert.knn_query`);
@@ -215,7 +216,7 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
     descriptors and map, ``seconds_post`` of the refinement), ``errors.npz`` (all per-point errors,
     per pair offsets) and ``timing.json``. Geodesic matrices are streamed: one target at a time.
     """
-    parsed = parse_method(method)
+    parsed, spec = parse_method(method), spec or EvaluationSpec()
     nn_dtype = np.float32 if spec.nn_precision == "float32" else np.float64
     k_eig, seed = spec.fmap_k, spec.seed
     out_dir = Path(out_dir)

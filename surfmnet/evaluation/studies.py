@@ -21,25 +21,6 @@ from surfmnet.evaluation.metrics import summarise_errors
 
 logger = logging.getLogger(__name__)
 
-#: the paper's ablation combinations (supplementary table), as E1..E4 switches
-ABLATION_VARIANTS: dict[str, tuple[bool, bool, bool, bool]] = {
-    "E1+E2+E3+E4": (True, True, True, True),
-    "E3": (False, False, True, False),
-    "E1+E2+E3": (True, True, True, False),
-    "E1+E3+E4": (True, False, True, True),
-    "E1": (True, False, False, False),
-    "E2+E3+E4": (False, True, True, True),
-    "E1+E2+E4": (True, True, False, True),
-    "E2": (False, True, False, False),
-    "E4": (False, False, False, True),
-}
-
-
-def variant_slug(name: str) -> str:
-    """File-system name of a variant ("E1+E2" -> "E1_E2")."""
-    return name.replace("+", "_")
-
-
 _NO_STATS = {"mean": float("nan"), "p95": float("nan"), "max": float("nan")}
 
 
@@ -56,17 +37,6 @@ def _subplots(*args, **kwargs):
     size = {k: kwargs.pop(k) for k in ("figsize", "dpi") if k in kwargs}
     fig = Figure(**size)
     return fig, fig.subplots(*args, **kwargs)
-
-
-def describe_schedule(preset: Mapping[str, Any], k_eig: int | None = None, n_pairs: int | None = None) -> str:
-    """One line naming a study's training schedule and evaluation pairs, for its table and plot."""
-    parts = [f"preset `{preset.get('name', 'custom')}`: {preset['n_steps']} steps x {preset['batch_size']} pairs "
-             f"x {preset['n_samples']} vertices"]
-    if k_eig is not None:
-        parts.append(f"K = {k_eig}")
-    if n_pairs is not None:
-        parts.append(f"{n_pairs} validation pairs")
-    return ", ".join(parts)
 
 
 def rank_agreement(ours: Sequence[float], paper: Sequence[float]) -> float | None:
@@ -201,34 +171,6 @@ def k_sensitivity_report(out_png: str | os.PathLike, out_csv: str | os.PathLike,
     return rows
 
 
-def pair_losses(model_path: str | os.PathLike, caches: Mapping[str, str | os.PathLike],
-                pairs: Sequence[tuple[str, str]], descriptor: str = "shot", seed: int = 0) -> list[float]:
-    """The unsupervised loss (weighted E1..E4) of a trained model on each pair, at full resolution.
-
-    Needs no ground truth, so it is what a user has to judge a map by; the correlation study
-    checks how well it ranks pairs by their true error.
-    """
-    import torch
-
-    from surfmnet.methods.training import load_model, load_shapes
-
-    model, _ = load_model(model_path)
-    names = sorted({s for pair in pairs for s in pair})
-    shapes = dict(zip(names, load_shapes([caches[n] for n in names], model.config.k_eig, descriptor,
-                                         model.config.in_dim, torch.device("cpu"))))
-    generator = torch.Generator().manual_seed(seed)
-    losses = []
-    with torch.no_grad():
-        for src, tgt in pairs:
-            batch = {}
-            for side, name in (("1", src), ("2", tgt)):
-                shape = shapes[name]
-                for key in ("feats", "evecs", "mass", "evals"):
-                    batch[f"{key}_{side}"] = getattr(shape, key)[None]
-            losses.append(float(model.loss(batch, generator=generator)["total"]))
-    return losses
-
-
 def _pair_errors(eval_dir: str | os.PathLike) -> dict[tuple[str, str], float]:
     with open(Path(eval_dir) / "pairs.csv") as fh:
         return {(r["source"], r["target"]): float(r["mean"]) for r in csv.DictReader(fh) if r["mean"] not in ("", "nan")}
@@ -337,38 +279,6 @@ def texture_pictures(out_dir: str | os.PathLike, cache_paths: Mapping[str, str |
     return written
 
 
-def evaluate_snapshots(out_json: str | os.PathLike, snapshot_dir: str | os.PathLike, final_model: str | os.PathLike,
-                       caches: Mapping[str, str | os.PathLike], geodesics: Mapping[str, str | os.PathLike],
-                       pairs: Sequence[tuple[str, str]], work_dir: str | os.PathLike, descriptor: str = "shot",
-                       device: str = "auto") -> list[dict[str, Any]]:
-    """Evaluate every snapshot of a training run, and its final model, on ``pairs``.
-
-    Writes ``out_json``: one row per snapshot, ``{"step", "seconds", "mean", "p95", "max", "eval"}``
-    (``eval``: its evaluation folder under ``work_dir``), the final model last.
-    """
-    from surfmnet.evaluation.evaluate import evaluate_method
-    from surfmnet.methods.training import load_checkpoint
-
-    work_dir = Path(work_dir)
-    final = Path(final_model)
-    final_state = load_checkpoint(final)
-    snapshots = [(p, load_checkpoint(p)) for p in sorted(Path(snapshot_dir).glob("step_*.pt"))]
-    # a snapshot at the final step is the final model itself, evaluated last
-    checkpoints = [(p, s) for p, s in snapshots if int(s["step"]) != int(final_state["step"])]
-    checkpoints.append((final, final_state))
-    rows = []
-    for ckpt, state in checkpoints:
-        step = int(state["step"])
-        folder = work_dir / ("final" if ckpt == final else f"step_{step:06d}")
-        evaluate_method("surfmnet_sub", ckpt, caches, geodesics, pairs, folder, descriptor=descriptor,
-                        progress=False, device=device)
-        stats = eval_stats(folder, default=_NO_STATS)
-        rows.append({"step": step, "seconds": float((state.get("extra") or {}).get("seconds", float("nan"))),
-                     **stats, "eval": str(folder)})
-    Path(out_json).write_text(json.dumps(rows, indent=2))
-    return rows
-
-
 def training_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, out_png: str | os.PathLike,
                     curves: Mapping[str, str | os.PathLike], overrides: Mapping[str, Mapping[str, Any]],
                     train_logs: Mapping[str, str | os.PathLike], dataset: str, schedule: str = "",
@@ -427,18 +337,6 @@ def training_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, out_p
     fig.tight_layout()
     fig.savefig(out_png)
     return rows
-
-
-def correlation_study(out_png: str | os.PathLike, out_json: str | os.PathLike, curve_json: str | os.PathLike,
-                      train_log: str | os.PathLike, final_model: str | os.PathLike,
-                      caches: Mapping[str, str | os.PathLike], pairs: Sequence[tuple[str, str]], dataset: str,
-                      descriptor: str = "shot", seed: int = 0) -> dict[str, Any]:
-    """Loss against error from a run's evaluated snapshots (:func:`evaluate_snapshots`), plus the final
-    model's loss per validation pair (:func:`pair_losses`) against that pair's error."""
-    evals = {int(p["step"]): p["eval"] for p in json.loads(Path(curve_json).read_text())}
-    losses = pair_losses(final_model, caches, pairs, descriptor=descriptor, seed=seed)
-    return correlation_report(out_png, out_json, train_log, evals, dataset,
-                              pair_loss=dict(zip(map(tuple, pairs), losses)))
 
 
 def _fmt3(x: float) -> str:

@@ -16,7 +16,7 @@ import numpy as np
 from surfmnet.cache import FORMAT_VERSION, file_sha256, read_h5, write_h5
 from surfmnet.errors import InputError
 from surfmnet.geometry.mesh import load_mesh, normalise, read_vts, remap_corres, surface_area
-from surfmnet.workflow.specs import PreprocessSpec
+from surfmnet.specs import PreprocessSpec
 
 logger = logging.getLogger(__name__)
 

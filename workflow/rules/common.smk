@@ -27,8 +27,8 @@ from surfmnet.workflow.settings import (  # noqa: E402
     diffusion_fields,
     named_preset,
 )
-from surfmnet.evaluation.studies import ABLATION_VARIANTS, describe_schedule, variant_slug  # noqa: E402
-from surfmnet.workflow.specs import EvaluationSpec  # noqa: E402
+from surfmnet.workflow.study_specs import ABLATION_VARIANTS, describe_schedule, variant_slug  # noqa: E402
+from surfmnet.specs import EvaluationSpec  # noqa: E402
 
 check_config(config)
 

@@ -4,7 +4,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(snakemake.scriptdir).resolve().parents[1]))  # the checkout's surfmnet package
 
 from surfmnet.workflow.glue import run_rule
-from surfmnet.workflow.specs import PreprocessSpec
+from surfmnet.specs import PreprocessSpec
 from surfmnet.workflow.stages import build_cache
 
 p = snakemake.params

@@ -7,7 +7,7 @@ import torch
 
 from surfmnet.evaluation.evaluate import evaluate_method
 from surfmnet.workflow.glue import run_rule
-from surfmnet.workflow.specs import EvaluationSpec
+from surfmnet.specs import EvaluationSpec
 
 torch.set_num_threads(snakemake.threads)
 p = snakemake.params

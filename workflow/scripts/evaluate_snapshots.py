@@ -6,7 +6,7 @@ sys.path.insert(0, str(Path(snakemake.scriptdir).resolve().parents[1]))  # the c
 import torch
 
 from surfmnet.workflow.glue import run_rule
-from surfmnet.evaluation.studies import evaluate_snapshots
+from surfmnet.evaluation.study_runs import evaluate_snapshots
 
 torch.set_num_threads(snakemake.threads)
 p = snakemake.params

@@ -6,8 +6,9 @@ sys.path.insert(0, str(Path(snakemake.scriptdir).resolve().parents[1]))  # the c
 from surfmnet.evaluation.report import paper_results
 from surfmnet.workflow.glue import run_rule
 from surfmnet.evaluation.report import field_results
-from surfmnet.evaluation.studies import (ablation_report, correlation_study, k_sensitivity_report, protocol_report,
-                                         remeshing_report, training_report)
+from surfmnet.evaluation.studies import (ablation_report, k_sensitivity_report, protocol_report, remeshing_report,
+                                         training_report)
+from surfmnet.evaluation.study_runs import correlation_study
 
 p, out, dataset = snakemake.params, snakemake.output, snakemake.wildcards.dataset
 if snakemake.rule == "ablation_study":
