@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from surfmnet.evaluation.studies import _NO_STATS, correlation_report, eval_stats
+from surfmnet.specs import EvaluationSpec
 
 
 def pair_losses(model_path: str | os.PathLike, caches: Mapping[str, str | os.PathLike],
@@ -44,12 +45,14 @@ def pair_losses(model_path: str | os.PathLike, caches: Mapping[str, str | os.Pat
 
 def evaluate_snapshots(out_json: str | os.PathLike, snapshot_dir: str | os.PathLike, final_model: str | os.PathLike,
                        caches: Mapping[str, str | os.PathLike], geodesics: Mapping[str, str | os.PathLike],
-                       pairs: Sequence[tuple[str, str]], work_dir: str | os.PathLike, descriptor: str = "shot",
+                       pairs: Sequence[tuple[str, str]], work_dir: str | os.PathLike,
+                       spec: EvaluationSpec | None = None, descriptor: str = "shot",
                        device: str = "auto") -> list[dict[str, Any]]:
     """Evaluate every snapshot of a training run, and its final model, on ``pairs``.
 
     Writes ``out_json``: one row per snapshot, ``{"step", "seconds", "mean", "p95", "max", "eval"}``
-    (``eval``: its evaluation folder under ``work_dir``), the final model last.
+    (``eval``: its evaluation folder under ``work_dir``), the final model last. ``spec``: the
+    evaluation record of every snapshot (None: its defaults, the schema's).
     """
     from surfmnet.evaluation.evaluate import evaluate_method
     from surfmnet.methods.training import load_checkpoint
@@ -65,7 +68,7 @@ def evaluate_snapshots(out_json: str | os.PathLike, snapshot_dir: str | os.PathL
     for ckpt, state in checkpoints:
         step = int(state["step"])
         folder = work_dir / ("final" if ckpt == final else f"step_{step:06d}")
-        evaluate_method("surfmnet_sub", ckpt, caches, geodesics, pairs, folder, descriptor=descriptor,
+        evaluate_method("surfmnet_sub", ckpt, caches, geodesics, pairs, folder, spec, descriptor=descriptor,
                         progress=False, device=device)
         stats = eval_stats(folder, default=_NO_STATS)
         rows.append({"step": step, "seconds": float((state.get("extra") or {}).get("seconds", float("nan"))),
