@@ -85,6 +85,7 @@ rule evaluate_snapshots:
         test=lambda w: study_shapes(dataset_of(w)),
         evaluated=lambda w: study_evaluated(dataset_of(w)),
         pairs=study_variant_pairs,
+        evaluation=lambda w: evaluation_spec(w, seed=STUDY_SEED),
         descriptor=config["train"]["descriptor"],
         device=config["train"]["device"],
     script:
