@@ -7,7 +7,6 @@ import torch
 from helpers import torch_pair
 
 from surfmnet.fmap.layer import project, solve_fmap
-from surfmnet.methods.surfmnet import SurfmnetConfig
 from surfmnet.networks.resmlp import DescriptorNet, ResidualBlock
 
 torch.set_num_threads(1)
@@ -19,8 +18,7 @@ torch.set_num_threads(1)
 @pytest.mark.parametrize("train", [True, False])
 def test_descriptor_net_vertex_order_equivariant(activation, train):
     torch.manual_seed(0)
-    cfg = SurfmnetConfig(in_dim=16, n_blocks=3, activation=activation)
-    net = DescriptorNet(cfg).double().train(train)
+    net = DescriptorNet(16, n_blocks=3, activation=activation).double().train(train)
     x = torch.randn(2, 50, 16, dtype=torch.float64)
     perm = torch.randperm(50)
     y = net(x)
@@ -44,7 +42,7 @@ def test_identity_init_reproduces_the_raw_descriptors_map_and_still_learns(perm_
     torch.manual_seed(0)
     t = torch_pair(perm_pair, torch.float32)
     feats = [t["feats_1"].abs(), t["feats_2"].abs()]  # SHOT-like: non-negative
-    net = DescriptorNet(SurfmnetConfig(in_dim=48, n_blocks=3, activation=activation, zero_init=True))
+    net = DescriptorNet(48, n_blocks=3, activation=activation, zero_init=True)
     out = net(feats[0])
     assert torch.equal(out, feats[0])  # exactly the input
     C_raw = solve_fmap(project(t["evecs_1"], t["mass_1"], feats[0]), project(t["evecs_2"], t["mass_2"], feats[1]))
@@ -55,3 +53,9 @@ def test_identity_init_reproduces_the_raw_descriptors_map_and_still_learns(perm_
     grads = [p.grad for name, p in net.named_parameters() if p.grad is not None and p.grad.abs().sum() > 0]
     assert grads, "no parameter receives a gradient"
 
+
+
+def test_state_dict_keys_are_the_checkpoints_layout():
+    # checkpoints store these names: renaming a submodule would stop old checkpoints loading
+    keys = set(DescriptorNet(8, n_blocks=2, activation="relu_bn").state_dict())
+    assert {"blocks.1.fc1.weight", "blocks.1.fc2.bias", "blocks.0.norm2.bn.weight"} <= keys

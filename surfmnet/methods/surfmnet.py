@@ -35,7 +35,7 @@ from surfmnet.fmap.penalties import (
     orthogonality_loss,
 )
 from surfmnet.networks.diffusionnet import DiffusionNet, ShapeOperators
-from surfmnet.networks.resmlp import _ACTIVATIONS, DescriptorNet
+from surfmnet.networks.resmlp import ACTIVATIONS, DescriptorNet
 
 logger = logging.getLogger(__name__)
 
@@ -153,8 +153,8 @@ class SurfmnetConfig:
     def __post_init__(self) -> None:
         self.weights = tuple(float(w) for w in self.weights)
         self.enabled = tuple(bool(e) for e in self.enabled)
-        if self.activation not in _ACTIVATIONS:
-            raise ValueError(f"activation must be one of {_ACTIVATIONS}, got {self.activation!r}")
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
         if len(self.weights) != 4 or len(self.enabled) != 4:
             raise ValueError("weights and enabled must both have 4 entries (E1..E4)")
         if not 0.0 < self.e4_fraction <= 1.0:
@@ -298,7 +298,7 @@ class SURFMNet(nn.Module):
         if c.backbone == "diffusion":
             self.net: nn.Module = DiffusionNet(c.in_dim, c.width, c.out_dim, c.n_blocks, c.dropout)
         else:
-            self.net = DescriptorNet(c)
+            self.net = DescriptorNet(c.in_dim, c.n_blocks, c.activation, c.bn_running_stats, c.zero_init)
         self.criterion = SurfmnetLoss(self.config)
         #: dtype of the descriptor network's matrix products under autocast (e.g. torch.bfloat16
         #: for training on a CPU with BF16 units); None: full precision. The map layer and the

@@ -4,15 +4,11 @@ vertex with shared weights (``elu``: the paper's text; ``relu_bn``: the authors'
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import torch.nn as nn
 from torch import Tensor
 
-if TYPE_CHECKING:  # the network reads only its own fields of the config
-    from surfmnet.methods.surfmnet import SurfmnetConfig
-
-_ACTIVATIONS = ("elu", "relu_bn")
+#: the block variants: the paper's text (``elu``) and the authors' released code (``relu_bn``)
+ACTIVATIONS = ("elu", "relu_bn")
 
 class _PointBatchNorm(nn.Module):
     """BatchNorm over all points of all shapes in the batch: (B, V, D) -> (B, V, D).
@@ -42,16 +38,17 @@ class ResidualBlock(nn.Module):
     activation : str
         ``"elu"`` or ``"relu_bn"``.
     bn_running_stats : bool
-        See :class:`SurfmnetConfig`.
+        Only for ``"relu_bn"``: True gives standard running statistics; False normalises with the
+        current input's statistics in train and eval mode alike (the authors' code in effect).
     zero_init : bool
-        See :class:`SurfmnetConfig`.
+        Start the residual branch at zero, so that the block is ``act(x)``.
     """
 
     def __init__(self, dim: int, activation: str = "elu", bn_running_stats: bool = False,
                  zero_init: bool = False) -> None:
         super().__init__()
-        if activation not in _ACTIVATIONS:
-            raise ValueError(f"activation must be one of {_ACTIVATIONS}, got {activation!r}")
+        if activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {ACTIVATIONS}, got {activation!r}")
         self.fc1 = nn.Linear(dim, dim)
         self.fc2 = nn.Linear(dim, dim)
         if activation == "relu_bn":
@@ -86,14 +83,23 @@ class DescriptorNet(nn.Module):
 
     A stack of :class:`ResidualBlock` with shared weights across points, so points only interact
     through the functional-map layer and the output is equivariant to vertex permutations.
+
+    Parameters
+    ----------
+    in_dim : int
+        Descriptor width D, kept throughout.
+    n_blocks : int
+        Number of residual blocks (0: the identity).
+    activation, bn_running_stats, zero_init
+        Passed to every :class:`ResidualBlock`.
     """
 
-    def __init__(self, config: SurfmnetConfig) -> None:
+    def __init__(self, in_dim: int, n_blocks: int = 7, activation: str = "elu",
+                 bn_running_stats: bool = False, zero_init: bool = False) -> None:
         super().__init__()
-        self.in_dim = config.in_dim
+        self.in_dim = in_dim
         self.blocks = nn.ModuleList(
-            ResidualBlock(config.in_dim, config.activation, config.bn_running_stats, config.zero_init)
-            for _ in range(config.n_blocks)
+            ResidualBlock(in_dim, activation, bn_running_stats, zero_init) for _ in range(n_blocks)
         )
 
     def forward(self, feats: Tensor) -> Tensor:
