@@ -104,7 +104,7 @@ N_SHAPES, TEST = 6, ("shape_004", "shape_005")
 @pytest.fixture(scope="session")
 def dataset(tmp_path_factory):
     """Caches for 6 synthetic shapes (~600 vertices) and geodesics for the 2 test shapes."""
-    from surfmnet.geometry.synthetic import make_shape, write_shape
+    from surfmnet.workflow.synthetic import make_shape, write_shape
 
     root = tmp_path_factory.mktemp("synthetic")
     caches, geodesics = {}, {}

@@ -34,7 +34,7 @@ def _operators(verts, faces, k=K, frames=None):
 
 @pytest.fixture(scope="module")
 def creature():
-    from surfmnet.geometry.synthetic import make_shape
+    from surfmnet.workflow.synthetic import make_shape
 
     verts, faces, corres = make_shape(1, n_vertices=700, seed=0)
     verts, _, _ = normalise(verts, faces)
@@ -197,7 +197,7 @@ def test_long_diffusion_tends_to_the_mean(creature):
 def test_two_resolutions_give_agreeing_features():
     """The same creature remeshed at two densities: features agree at corresponding points, and the
     network adds no disagreement of its own to that of its (intrinsic) input."""
-    from surfmnet.geometry.synthetic import make_shape
+    from surfmnet.workflow.synthetic import make_shape
 
     net = _net()
     inputs, outputs, corres = [], [], []

@@ -100,8 +100,8 @@ def test_workflow_preprocesses_a_non_manifold_mesh_with_auto_and_refuses_it_with
     from helpers import with_fin
 
     from surfmnet.errors import InputError
-    from surfmnet.geometry.synthetic import make_shape
     from surfmnet.workflow.stages import compute_spectral, prepare_mesh
+    from surfmnet.workflow.synthetic import make_shape
 
     verts, faces, _ = make_shape(0, n_vertices=400, seed=0)
     path = write_off(tmp_path / "finned.off", *with_fin(verts, faces))

@@ -1,4 +1,4 @@
-"""Tests for surfmnet.geometry.synthetic: the self-contained dataset with exact ground truth."""
+"""Tests for surfmnet.workflow.synthetic: the self-contained dataset with exact ground truth."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ import scipy.sparse.linalg as sla
 import trimesh
 from scipy.spatial import cKDTree
 
-from surfmnet.geometry import synthetic as syn
 from surfmnet.geometry.mesh import surface_area
 from surfmnet.geometry.remesh import is_closed_manifold
+from surfmnet.workflow import synthetic as syn
 
 N_VERTS = 1000
 

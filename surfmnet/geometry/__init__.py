@@ -1,3 +1,3 @@
 """Geometry layer: mesh I/O and validation, remeshing, Laplace-Beltrami eigenbasis, geodesics,
-descriptors (SHOT, WKS, HKS), the synthetic dataset.
+descriptors (SHOT, WKS, HKS), DiffusionNet's operators.
 """

@@ -1,3 +1,3 @@
 """Workflow glue (torch-free where Snakemake parses it): datasets, config checks, per-shape stages,
-code versions, rule logging.
+the synthetic dataset, code versions, rule logging.
 """

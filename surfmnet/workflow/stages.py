@@ -179,7 +179,7 @@ def compute_geodesics(mesh_h5: str | os.PathLike, out_path: str | os.PathLike, *
 
 def generate_synthetic_shape(out_dir: str | os.PathLike, index: int, *, n_vertices: int, seed: int) -> None:
     """Write one shape of the project's synthetic dataset (``off/`` + ``corres/``)."""
-    from surfmnet.geometry.synthetic import make_shape, write_shape
+    from surfmnet.workflow.synthetic import make_shape, write_shape
 
     verts, faces, corres = make_shape(index, n_vertices=n_vertices, seed=seed)
     write_shape(Path(out_dir), f"shape_{index:03d}", verts, faces, corres)

@@ -1,6 +1,6 @@
 """The project's own small correspondence dataset with exact ground truth.
 
-Details: ``docs/design/geometry_synthetic.md``.
+Details: ``docs/design/workflow_synthetic.md``.
 """
 
 from __future__ import annotations
