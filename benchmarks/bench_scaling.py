@@ -91,7 +91,7 @@ STEP = textwrap.dedent("""
         feats = t_(wks(s["evals"], s["evecs"], n_energies=100))
         # the `diffusion` section of config/config.yaml (argv[6]); diffusion_step: the network and E1..E3 only;
         # coupled_step: + the coupling term on every vertex (a V x V soft map); sampled_step: the default
-        from surfmnet.methods.training import configs_from_workflow
+        from surfmnet.methods.train_config import configs_from_workflow
         section = json.loads(sys.argv[6])
         variant = {"diffusion_step": {"fmap_lambda": 0.0, "coupling_weight": 0.0, "coupling_samples": 0},
                    "coupled_step": {"coupling_samples": 0}, "sampled_step": {}}[step]

@@ -22,15 +22,10 @@ from pathlib import Path
 import torch
 import yaml
 
+from surfmnet.methods.devices import PRECISIONS, describe_device, native_bf16
 from surfmnet.methods.surfmnet import SURFMNet
-from surfmnet.methods.training import (
-    PRECISIONS,
-    ShapeTensors,
-    configs_from_workflow,
-    describe_device,
-    native_bf16,
-    sample_batch,
-)
+from surfmnet.methods.train_config import configs_from_workflow
+from surfmnet.methods.train_data import ShapeTensors, sample_batch
 
 REPO = Path(__file__).resolve().parents[1]
 

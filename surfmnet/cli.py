@@ -39,7 +39,9 @@ def _match_pair(args: argparse.Namespace) -> int:
     from surfmnet.fmap.convert import p2p_from_fmap
     from surfmnet.fmap.refine import icp_refine
     from surfmnet.geometry.operators import gradient_operators
-    from surfmnet.methods.training import load_model, operators_from_arrays, pick_device
+    from surfmnet.methods.checkpoint import load_model
+    from surfmnet.methods.devices import pick_device
+    from surfmnet.methods.train_data import operators_from_arrays
     from surfmnet.workflow.stages import preprocess_in_memory
 
     device = pick_device(args.device)

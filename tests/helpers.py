@@ -10,7 +10,7 @@ import trimesh
 
 from surfmnet.fmap.layer import subsample_vertices
 from surfmnet.methods.surfmnet import SURFMNet
-from surfmnet.methods.training import TrainConfig
+from surfmnet.methods.train_config import TrainConfig
 
 
 def deformed_sphere(k: int = 30, subdiv: int = 3):

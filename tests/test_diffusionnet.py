@@ -168,7 +168,7 @@ def test_dropout_is_random_in_training_only_and_zero_changes_nothing(creature):
 
 def test_dropout_and_fmap_mask_travel_from_the_workflow_to_the_network():
     from surfmnet.methods.surfmnet import SURFMNet
-    from surfmnet.methods.training import configs_from_workflow
+    from surfmnet.methods.train_config import configs_from_workflow
 
     preset = {"batch_size": 1, "n_steps": 1, "lr": 1e-3, "n_samples": 0}
     model = {**DIFFUSION, "dropout": 0.2, "fmap_mask": "resolvent"}
@@ -244,8 +244,9 @@ def test_short_training_lowers_the_geodesic_error(dataset, operators, tmp_path):
     from helpers import quick_config
 
     from surfmnet.evaluation.evaluate import evaluate_method
+    from surfmnet.methods.checkpoint import load_model, save_checkpoint
     from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
-    from surfmnet.methods.training import load_model, save_checkpoint, train
+    from surfmnet.methods.training import train
 
     root, caches, geodesics = dataset
     names = [f"shape_{i:03d}" for i in range(4)]
@@ -267,8 +268,9 @@ def test_short_training_lowers_the_geodesic_error(dataset, operators, tmp_path):
 
 def test_diffusion_model_needs_its_operators(dataset, tmp_path):
     from surfmnet.evaluation.evaluate import evaluate_method
+    from surfmnet.methods.checkpoint import save_checkpoint
     from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
-    from surfmnet.methods.training import TrainConfig, save_checkpoint
+    from surfmnet.methods.train_config import TrainConfig
 
     root, caches, geodesics = dataset
     save_checkpoint(tmp_path / "m.pt", SURFMNet(SurfmnetConfig(**{**DIFFUSION, "in_dim": 100})), None, 0,
@@ -283,7 +285,7 @@ def test_diffusion_model_needs_its_operators(dataset, tmp_path):
 @pytest.fixture(scope="module")
 def coupling_pair(dataset, operators):
     """Two synthetic shapes as the diffusion backbone's training inputs (K = 20, WKS, 40 diffusion eigenpairs)."""
-    from surfmnet.methods.training import load_shapes
+    from surfmnet.methods.train_data import load_shapes
 
     root, caches, _ = dataset
     names = ["shape_000", "shape_001"]
@@ -293,7 +295,7 @@ def coupling_pair(dataset, operators):
 
 def test_sampled_coupling_is_the_full_term_when_every_vertex_is_drawn(coupling_pair):
     from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
-    from surfmnet.methods.training import sample_batch
+    from surfmnet.methods.train_data import sample_batch
 
     shapes = coupling_pair
     V = min(len(s.mass) for s in shapes)
@@ -315,7 +317,7 @@ def test_sampled_coupling_draws_vertices_and_passes_gradients(coupling_pair):
     """coupling_samples < V: the term changes with the draw, stays near the full term on average,
     and its gradient reaches the network."""
     from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
-    from surfmnet.methods.training import sample_batch
+    from surfmnet.methods.train_data import sample_batch
 
     shapes = coupling_pair
     V = min(len(s.mass) for s in shapes)

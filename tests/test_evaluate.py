@@ -30,7 +30,7 @@ def tta_model(dataset, tmp_path_factory):
     """A (randomly initialised) ResMLP checkpoint on the synthetic dataset's SHOT."""
     from helpers import quick_config
 
-    from surfmnet.methods.training import save_checkpoint
+    from surfmnet.methods.checkpoint import save_checkpoint
 
     path = tmp_path_factory.mktemp("tta") / "m.pt"
     torch.manual_seed(0)
@@ -77,7 +77,7 @@ def test_each_pair_adapts_from_the_trained_weights_whatever_came_before(dataset,
 def test_the_diffusion_backbone_adapts_on_whole_shapes(dataset, tmp_path):
     from helpers import quick_config
 
-    from surfmnet.methods.training import save_checkpoint
+    from surfmnet.methods.checkpoint import save_checkpoint
     from surfmnet.workflow.stages import build_operators
 
     _, caches, _ = dataset

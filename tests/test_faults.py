@@ -110,7 +110,7 @@ def test_checkpoints_are_loaded_without_executing_code(tmp_path):
     import torch
 
     from surfmnet.errors import InputError
-    from surfmnet.methods.training import load_checkpoint
+    from surfmnet.methods.checkpoint import load_checkpoint
 
     marker = tmp_path / "pwned"
 

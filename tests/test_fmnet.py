@@ -14,6 +14,7 @@ from surfmnet.cache import read_h5, write_h5
 from surfmnet.errors import InputError
 from surfmnet.geometry.mesh import normalise
 from surfmnet.geometry.spectral import eigenbasis, laplacian
+from surfmnet.methods.checkpoint import load_model
 from surfmnet.methods.fmnet import (
     GeodesicStore,
     load_corres,
@@ -23,7 +24,8 @@ from surfmnet.methods.fmnet import (
     train_fmnet,
 )
 from surfmnet.methods.surfmnet import SurfmnetConfig
-from surfmnet.methods.training import TrainConfig, load_model, load_shapes
+from surfmnet.methods.train_config import TrainConfig
+from surfmnet.methods.train_data import load_shapes
 
 N_SHAPES, K_CACHE = 4, 24
 

@@ -27,7 +27,7 @@ def test_schedule_fields_of_the_schema_are_train_config_fields_with_the_same_def
 
     import yaml
 
-    from surfmnet.methods.training import SCHEDULE_KEYS, TrainConfig, configs_from_workflow
+    from surfmnet.methods.train_config import SCHEDULE_KEYS, TrainConfig, configs_from_workflow
 
     schema = yaml.safe_load((Path(__file__).resolve().parents[1] / "workflow/schemas/config.schema.yaml").read_text())
     fields = schema["properties"]["presets"]["additionalProperties"]["properties"]

@@ -1,5 +1,5 @@
 """Training on the synthetic dataset: the loss and the geodesic error go down, runs are
-reproducible, interrupted training resumes exactly; the learning-rate schedule and the
+reproducible, interrupted training resumes exactly; the logged learning rate and the
 validation monitor (best model, early stopping)."""
 
 from __future__ import annotations
@@ -11,8 +11,9 @@ from helpers import quick_config
 
 from surfmnet.errors import InputError
 from surfmnet.evaluation.evaluate import evaluate_method
+from surfmnet.methods.checkpoint import load_model, save_checkpoint
 from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
-from surfmnet.methods.training import load_model, save_checkpoint, train
+from surfmnet.methods.training import train
 
 N_SHAPES, TEST = 6, ("shape_004", "shape_005")
 
@@ -127,65 +128,15 @@ def test_optimised_maps_use_their_own_basis_size(dataset, tmp_path):
 
 
 
-def test_random_rotations_are_rotations_and_xyz_is_centred(dataset):
-    from surfmnet.cache import read_cache
-    from surfmnet.methods.training import random_rotations
-
-    R = random_rotations(50, torch.Generator().manual_seed(0))
-    assert torch.allclose(R @ R.transpose(1, 2), torch.eye(3, dtype=R.dtype).expand(50, 3, 3), atol=1e-12)
-    assert torch.allclose(torch.linalg.det(R), torch.ones(50, dtype=R.dtype), atol=1e-12)
-    # uniform on SO(3): the mean rotation is near zero
-    assert R.mean(dim=0).abs().max() < 0.3
-    _, caches, _ = dataset
-    data, _ = read_cache(caches["shape_000"], names=["xyz", "mass"])
-    centroid = (data["mass"][:, None] * data["xyz"]).sum(axis=0) / data["mass"].sum()
-    assert np.abs(centroid).max() < 1e-5 and data["xyz"].shape[1] == 3
-
-
-def test_auto_precision_is_bf16_only_where_the_hardware_has_it():
-    from surfmnet.methods.training import native_bf16, resolve_precision
-
-    cpu = torch.device("cpu")
-    assert native_bf16(cpu, cpuinfo="flags\t: fpu sse avx2 fma") is False
-    assert native_bf16(cpu, cpuinfo="flags\t: fpu avx512f avx512_bf16 avx512_vnni") is True
-    assert native_bf16(cpu, cpuinfo="flags\t: fpu amx_bf16 amx_tile") is True
-    assert resolve_precision("float32", cpu) == "float32" and resolve_precision("bf16", cpu) == "bf16"
-    assert resolve_precision("auto", cpu) == ("bf16" if native_bf16(cpu) else "float32")
-    with pytest.raises(ValueError, match="precision"):
-        resolve_precision("fp8", cpu)
-
-
 def test_auto_precision_training_records_the_resolved_precision(dataset, tmp_path, monkeypatch):
-    import surfmnet.methods.training as training
+    import surfmnet.methods.devices as devices
 
     root, caches, geodesics = dataset
-    monkeypatch.setattr(training, "native_bf16", lambda device, cpuinfo=None: False)
+    monkeypatch.setattr(devices, "native_bf16", lambda device, cpuinfo=None: False)
     info = train([caches[f"shape_{i:03d}"] for i in range(3)], tmp_path / "m.pt", tmp_path / "log.csv",
                  SurfmnetConfig(**MODEL), quick_config(n_steps=2, precision="auto"), progress=False)
     assert info["precision"] == "float32"  # auto without native bf16
     assert load_model(tmp_path / "m.pt")[1]["extra"]["precision"] == "float32"
-
-
-def test_learning_rate_schedule_values():
-    from surfmnet.methods.training import learning_rate
-
-    lr, n, warm, floor = 1e-3, 110, 10, 0.01
-    cosine = dict(n_steps=n, lr=lr, schedule="cosine", warmup_steps=warm, min_fraction=floor)
-    assert learning_rate(0, **cosine) == 0.0
-    assert learning_rate(5, **cosine) == pytest.approx(lr / 2)
-    assert learning_rate(warm, **cosine) == pytest.approx(lr)  # end of the warm-up
-    assert learning_rate(warm + (n - warm) // 2, **cosine) == pytest.approx(lr * (floor + (1 - floor) / 2))
-    assert learning_rate(n, **cosine) == pytest.approx(lr * floor)
-    assert learning_rate(n + 50, **cosine) == pytest.approx(lr * floor)  # past the end: the floor
-    assert learning_rate(warm + 1, **cosine) > learning_rate(warm + 2, **cosine)
-    constant = dict(n_steps=n, lr=lr, schedule="constant")
-    assert all(learning_rate(k, **constant) == lr for k in (0, 1, 50, n))  # no warm-up: lr itself
-    assert learning_rate(3, **constant, warmup_steps=6) == pytest.approx(lr / 2)
-    assert learning_rate(6, **constant, warmup_steps=6) == lr == learning_rate(n, **constant, warmup_steps=6)
-    with pytest.raises(ValueError, match="lr_schedule"):
-        learning_rate(1, n, lr, schedule="step")
-    with pytest.raises(ValueError, match="lr_schedule"):
-        quick_config(lr_schedule="linear")
 
 
 def test_cosine_schedule_logs_a_decreasing_learning_rate(dataset, tmp_path):

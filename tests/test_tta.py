@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
-from surfmnet.methods.training import ShapeTensors, sample_batch
+from surfmnet.methods.train_data import ShapeTensors, sample_batch
 from surfmnet.methods.tta import adapt, pair_seed
 
 

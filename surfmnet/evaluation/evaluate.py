@@ -27,17 +27,11 @@ from surfmnet.evaluation.metrics import geodesic_error, summarise_errors
 from surfmnet.fmap.convert import p2p_from_fmap
 from surfmnet.fmap.layer import project, solve_fmap
 from surfmnet.fmap.refine import icp_refine, zoomout
+from surfmnet.methods.checkpoint import load_model
+from surfmnet.methods.devices import PRECISIONS, describe_device, pick_device, resolve_precision
 from surfmnet.methods.fmap_basic import fmap_basic
 from surfmnet.methods.names import parse_method
-from surfmnet.methods.training import (
-    PRECISIONS,
-    ShapeTensors,
-    describe_device,
-    load_model,
-    pick_device,
-    resolve_precision,
-    shape_operators,
-)
+from surfmnet.methods.train_data import ShapeTensors, shape_operators
 from surfmnet.methods.tta import adapt, pair_seed
 from surfmnet.networks.diffusionnet import ShapeOperators
 
@@ -105,7 +99,7 @@ def learned_descriptors(model: torch.nn.Module, feats: np.ndarray, device: torch
 
 def set_inference_precision(model: torch.nn.Module, precision: str) -> None:
     """Run a model's ResMLP feature network under ``precision`` (``float32``, ``bf16`` autocast, or
-    ``auto``: :func:`surfmnet.methods.training.resolve_precision` on the model's device) at test
+    ``auto``: :func:`surfmnet.methods.devices.resolve_precision` on the model's device) at test
     time. The diffusion backbone stays float32: its spectral and sparse gradient products
     are not GEMM-bound, and bf16 would round the eigenbasis projections."""
     device = next(model.parameters()).device

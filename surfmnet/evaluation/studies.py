@@ -210,7 +210,8 @@ def pair_losses(model_path: str | os.PathLike, caches: Mapping[str, str | os.Pat
     """
     import torch
 
-    from surfmnet.methods.training import load_model, load_shapes
+    from surfmnet.methods.checkpoint import load_model
+    from surfmnet.methods.train_data import load_shapes
 
     model, _ = load_model(model_path)
     names = sorted({s for pair in pairs for s in pair})
@@ -347,7 +348,7 @@ def evaluate_snapshots(out_json: str | os.PathLike, snapshot_dir: str | os.PathL
     (``eval``: its evaluation folder under ``work_dir``), the final model last.
     """
     from surfmnet.evaluation.evaluate import evaluate_method
-    from surfmnet.methods.training import load_checkpoint
+    from surfmnet.methods.checkpoint import load_checkpoint
 
     work_dir = Path(work_dir)
     final = Path(final_model)

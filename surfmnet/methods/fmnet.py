@@ -20,8 +20,11 @@ from torch import Tensor
 from surfmnet.cache import FORMAT_VERSION, read_h5
 from surfmnet.errors import InputError
 from surfmnet.fmap.layer import project, solve_fmap
+from surfmnet.methods.checkpoint import save_checkpoint
 from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
-from surfmnet.methods.training import ShapeTensors, TrainConfig, run_steps, save_checkpoint, setup_training
+from surfmnet.methods.train_config import TrainConfig
+from surfmnet.methods.train_data import ShapeTensors
+from surfmnet.methods.training import run_steps, setup_training
 
 logger = logging.getLogger(__name__)
 
@@ -389,8 +392,8 @@ def train_fmnet(cache_paths: Sequence[str | os.PathLike],
     """Train the FMNet baseline (supervised soft error) and write the final checkpoint.
 
     The checkpoint is a :class:`surfmnet.methods.surfmnet.SURFMNet` whose ``.net`` was trained, written by
-    :func:`surfmnet.methods.training.save_checkpoint` with ``extra["method"] == "fmnet"``, so
-    :func:`surfmnet.methods.training.load_model` and the evaluation code (which calls ``model.net``) use it
+    :func:`surfmnet.methods.checkpoint.save_checkpoint` with ``extra["method"] == "fmnet"``, so
+    :func:`surfmnet.methods.checkpoint.load_model` and the evaluation code (which calls ``model.net``) use it
     unchanged. SURFMNet's loss weights in ``model_config`` are stored but unused.
 
     Parameters

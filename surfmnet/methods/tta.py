@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from surfmnet.methods.surfmnet import SURFMNet
-from surfmnet.methods.training import ShapeTensors, sample_batch
+from surfmnet.methods.train_data import ShapeTensors, sample_batch
 
 
 def pair_seed(seed: int, source: str, target: str) -> int:
@@ -39,7 +39,7 @@ def adapt(model: SURFMNet, shapes: Sequence[ShapeTensors], steps: int, lr: float
     seed : seeds the batches' vertex sampling and E4 channels (:func:`pair_seed`), and torch's
         global stream for the steps (dropout); neither stream is left changed for the caller
     batch_size, n_samples, rotate : as the model's training drew its batches
-        (:func:`surfmnet.methods.training.sample_batch`: each item is (1, 2) or (2, 1); ``n_samples``
+        (:func:`surfmnet.methods.train_data.sample_batch`: each item is (1, 2) or (2, 1); ``n_samples``
         vertices per shape, 0 for whole shapes)
 
     Yields

@@ -6,7 +6,8 @@ sys.path.insert(0, str(Path(snakemake.scriptdir).resolve().parents[1]))  # the c
 import torch
 
 from surfmnet.workflow.glue import run_rule
-from surfmnet.methods.training import configs_from_workflow, train
+from surfmnet.methods.train_config import configs_from_workflow
+from surfmnet.methods.training import train
 
 torch.set_num_threads(snakemake.threads)
 p = snakemake.params

@@ -7,7 +7,7 @@ import torch
 
 from surfmnet.workflow.glue import run_rule
 from surfmnet.methods.fmnet import train_fmnet
-from surfmnet.methods.training import configs_from_workflow
+from surfmnet.methods.train_config import configs_from_workflow
 
 torch.set_num_threads(snakemake.threads)
 p = snakemake.params

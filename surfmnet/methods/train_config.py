@@ -1,0 +1,128 @@
+"""A training run's settings: the schedule dataclass (``TrainConfig``), its translation from the
+workflow's ``model`` and ``presets`` sections, and the learning-rate schedule.
+
+Details: ``docs/design/methods_training.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from surfmnet.methods.devices import PRECISION_CHOICES
+from surfmnet.methods.surfmnet import SurfmnetConfig
+
+LR_SCHEDULES = ("constant", "cosine")
+
+
+@dataclass
+class TrainConfig:
+    """Training schedule (a preset of ``config.yaml``) and reproducibility settings."""
+
+    batch_size: int = 4
+    n_steps: int = 500
+    lr: float = 1e-3
+    n_samples: int = 1500
+    checkpoint_every: int = 100
+    seed: int = 0
+    descriptor: str = "shot"
+    device: str = "auto"
+    preset: str = "custom"
+    #: ``float32``, or ``bf16``: the descriptor network under bfloat16 autocast (CPUs with BF16
+    #: units, recent GPUs); the map solve and the losses stay in float32; ``auto``: bf16 where the
+    #: device computes it natively, else float32 (:func:`~surfmnet.methods.devices.resolve_precision`)
+    precision: str = "float32"
+    #: wall-clock budget: stop after this many seconds even before ``n_steps`` (None: no budget)
+    max_seconds: float | None = None
+    #: every this many steps, log each weighted term's gradient norm w.r.t. the network (0: never)
+    grad_norm_every: int = 0
+    #: ``constant``, or ``cosine``: decay to ``lr * lr_min_fraction`` at ``n_steps`` (:func:`learning_rate`)
+    lr_schedule: str = "constant"
+    #: linear warm-up of the learning rate from ~0 to ``lr`` over this many steps (0: none)
+    warmup_steps: int = 0
+    #: the cosine schedule's final learning rate, as a fraction of ``lr``
+    lr_min_fraction: float = 0.01
+    #: every this many steps, the unsupervised loss on fixed validation pairs (0: never;
+    #: :class:`~surfmnet.methods.train_monitor.ValidationMonitor`)
+    monitor_every: int = 0
+    #: stop after this many validation evaluations without improvement (0: never stop early)
+    patience: int = 0
+
+    def __post_init__(self) -> None:
+        if self.precision not in PRECISION_CHOICES:
+            raise ValueError(f"precision must be one of {PRECISION_CHOICES}, got {self.precision!r}")
+        if self.n_samples < 0:
+            raise ValueError(f"n_samples must be >= 0 (0: every vertex), got {self.n_samples}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
+        for name in ("warmup_steps", "monitor_every", "patience"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0.0 <= self.lr_min_fraction <= 1.0:
+            raise ValueError(f"lr_min_fraction must be in [0, 1], got {self.lr_min_fraction}")
+
+
+#: model fields a workflow ``model`` section, a preset or a study override may set
+MODEL_KEYS = ("backbone", "n_blocks", "activation", "k_eig", "weights", "enabled", "e4_fraction", "e4_scale",
+              "e4_normalise", "e3_evals", "zero_init", "width", "out_dim", "diffusion_k", "dropout",
+              "fmap_lambda", "fmap_mask", "coupling_weight", "coupling_tau", "coupling_samples")
+#: schedule fields of a preset (and of study overrides)
+SCHEDULE_KEYS = ("batch_size", "n_steps", "lr", "n_samples", "checkpoint_every", "precision", "max_seconds",
+                 "grad_norm_every", "lr_schedule", "warmup_steps", "lr_min_fraction", "monitor_every", "patience")
+
+
+def configs_from_workflow(model: dict[str, Any], preset: dict[str, Any], seed: int, descriptor: str, device: str,
+                          overrides: dict[str, Any] | None = None) -> tuple[SurfmnetConfig, TrainConfig]:
+    """Model and training configs from the workflow's ``model`` section and a ``presets`` entry.
+
+    A preset may override any model field (:data:`MODEL_KEYS`, e.g. ``k_eig``); ``overrides``
+    (studies) may override any model or schedule field (e.g. ``enabled`` for the ablation,
+    ``k_eig`` for the K sensitivity, ``n_samples`` for the training study).
+    """
+    fields = {name: model[name] for name in MODEL_KEYS if name in model}
+    fields.update({name: preset[name] for name in MODEL_KEYS if name in preset})
+    fields["n_samples"] = preset["n_samples"]
+    overrides = dict(overrides or {})
+    fields.update({k: v for k, v in overrides.items() if k in MODEL_KEYS})
+    schedule = {k: preset[k] for k in SCHEDULE_KEYS if k in preset}
+    schedule.update({k: v for k, v in overrides.items() if k in SCHEDULE_KEYS})
+    unknown = set(overrides) - set(MODEL_KEYS) - set(SCHEDULE_KEYS)
+    if unknown:
+        raise ValueError(f"unknown training overrides {sorted(unknown)}")
+    train_config = TrainConfig(**schedule, seed=seed, descriptor=descriptor, device=device,
+                               preset=preset.get("name", "custom"))
+    return SurfmnetConfig(**fields), train_config
+
+
+def learning_rate(step: int, n_steps: int, lr: float, schedule: str = "constant", warmup_steps: int = 0,
+                  min_fraction: float = 0.01) -> float:
+    """The learning rate of optimisation step ``step`` (1..n_steps; 0: before the first).
+
+    Linear warm-up ``lr * step / warmup_steps`` up to ``step = warmup_steps``, then ``lr``
+    (``constant``) or a half cosine from ``lr`` down to ``lr * min_fraction`` at ``n_steps``
+    (``cosine``). Without warm-up, ``constant`` is ``lr`` at every step.
+
+    Parameters
+    ----------
+    step : int
+        The step the rate is for; the schedule is a function of the step alone, so a resumed run
+        follows it.
+    n_steps : int
+        The schedule's last step (``TrainConfig.n_steps``, also when a wall-clock budget ends the
+        run earlier).
+    lr, schedule, warmup_steps, min_fraction
+        As :class:`TrainConfig`'s ``lr``, ``lr_schedule``, ``warmup_steps``, ``lr_min_fraction``.
+
+    Returns
+    -------
+    float
+    """
+    if schedule not in LR_SCHEDULES:
+        raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {schedule!r}")
+    if warmup_steps and step < warmup_steps:
+        return lr * max(step, 0) / warmup_steps
+    if schedule == "constant":
+        return lr
+    progress = min(max((step - warmup_steps) / max(n_steps - warmup_steps, 1), 0.0), 1.0)
+    return lr * (min_fraction + (1.0 - min_fraction) * 0.5 * (1.0 + math.cos(math.pi * progress)))
