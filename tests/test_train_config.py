@@ -1,11 +1,35 @@
-"""Tests of surfmnet.methods.train_config: the learning-rate schedule."""
+"""Tests of surfmnet.methods.train_config: the learning-rate schedule, and the workflow schema's
+model and preset fields against the dataclasses (same names, same defaults)."""
 
 from __future__ import annotations
 
+import dataclasses
+from pathlib import Path
+
 import pytest
+import yaml
 from helpers import quick_config
 
-from surfmnet.methods.train_config import learning_rate
+from surfmnet.methods.surfmnet import SurfmnetConfig
+from surfmnet.methods.train_config import (
+    MODEL_KEYS,
+    NOT_MODEL_KEYS,
+    SCHEDULE_KEYS,
+    TrainConfig,
+    configs_from_workflow,
+    learning_rate,
+)
+
+SCHEMA = Path(__file__).resolve().parents[1] / "workflow/schemas/config.schema.yaml"
+
+
+def _plain(value):
+    """Dataclass defaults as the YAML schema writes them (tuples are lists)."""
+    return list(value) if isinstance(value, tuple) else value
+
+
+def _defaults(cls) -> dict:
+    return {f.name: _plain(f.default) for f in dataclasses.fields(cls) if f.default is not dataclasses.MISSING}
 
 
 def test_learning_rate_schedule_values():
@@ -26,3 +50,44 @@ def test_learning_rate_schedule_values():
         learning_rate(1, n, lr, schedule="step")
     with pytest.raises(ValueError, match="lr_schedule"):
         quick_config(lr_schedule="linear")
+
+
+def test_model_keys_are_the_config_fields_the_workflow_sets():
+    names = [f.name for f in dataclasses.fields(SurfmnetConfig)]
+    assert set(MODEL_KEYS) | set(NOT_MODEL_KEYS) == set(names) and not set(MODEL_KEYS) & set(NOT_MODEL_KEYS)
+
+
+def test_schema_model_and_preset_fields_are_the_dataclass_fields_with_their_defaults():
+    schema = yaml.safe_load(SCHEMA.read_text())
+    props = schema["properties"]
+    model_defaults, train_defaults = _defaults(SurfmnetConfig), _defaults(TrainConfig)
+    # model: every field once in $defs, every field in the `model` section with the dataclass default
+    assert set(schema["$defs"]["model_fields"]) == set(MODEL_KEYS)
+    model = props["model"]["properties"]
+    assert set(model) == set(MODEL_KEYS)
+    for name in MODEL_KEYS:
+        assert model[name]["default"] == model_defaults[name], f"model.{name}"
+    # presets: the schedule fields (defaults as TrainConfig's where the schema has one) and the model fields
+    preset = props["presets"]["additionalProperties"]
+    assert set(preset["properties"]) == set(SCHEDULE_KEYS) | set(MODEL_KEYS)
+    for name in SCHEDULE_KEYS:
+        if "default" in preset["properties"][name]:
+            assert preset["properties"][name]["default"] == train_defaults[name], f"presets.<p>.{name}"
+        else:
+            assert name in preset["required"], f"presets.<p>.{name} has neither a default nor is required"
+    for name in MODEL_KEYS:
+        assert "default" not in preset["properties"][name], f"presets.<p>.{name}: a preset only overrides `model`"
+    assert set(props["diffusion"]["properties"]["model"]["properties"]) <= set(MODEL_KEYS)
+    # what configs_from_workflow passes on from the train section
+    for name in ("descriptor", "device"):
+        assert props["train"]["properties"][name]["default"] == train_defaults[name], f"train.{name}"
+
+
+def test_preset_schedule_fields_reach_the_train_config():
+    preset = {"batch_size": 2, "n_steps": 10, "lr": 1e-3, "n_samples": 100, "lr_schedule": "cosine",
+              "warmup_steps": 3, "monitor_every": 5, "patience": 2}
+    _, train_config = configs_from_workflow({}, preset, 0, "shot", "cpu", overrides={"lr_min_fraction": 0.1})
+    assert (train_config.lr_schedule, train_config.warmup_steps, train_config.lr_min_fraction,
+            train_config.monitor_every, train_config.patience) == ("cosine", 3, 0.1, 5, 2)
+    with pytest.raises(ValueError, match="unknown training overrides"):
+        configs_from_workflow({}, preset, 0, "shot", "cpu", overrides={"fmap_eps": 1e-3})

@@ -6,6 +6,7 @@ Details: ``docs/design/methods_training.md``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -36,7 +37,7 @@ class TrainConfig:
     #: wall-clock budget: stop after this many seconds even before ``n_steps`` (None: no budget)
     max_seconds: float | None = None
     #: every this many steps, log each weighted term's gradient norm w.r.t. the network (0: never)
-    grad_norm_every: int = 0
+    grad_norm_every: int = 50
     #: ``constant``, or ``cosine``: decay to ``lr * lr_min_fraction`` at ``n_steps`` (:func:`learning_rate`)
     lr_schedule: str = "constant"
     #: linear warm-up of the learning rate from ~0 to ``lr`` over this many steps (0: none)
@@ -63,13 +64,16 @@ class TrainConfig:
             raise ValueError(f"lr_min_fraction must be in [0, 1], got {self.lr_min_fraction}")
 
 
+#: :class:`SurfmnetConfig` fields the workflow does not set: the input width is the caches'
+#: (:func:`~surfmnet.methods.training.setup_training`), the sampled vertices are the preset's
+#: ``n_samples``; batch-norm running statistics and the solve's ridge are not workflow settings
+NOT_MODEL_KEYS = ("in_dim", "n_samples", "bn_running_stats", "fmap_eps")
 #: model fields a workflow ``model`` section, a preset or a study override may set
-MODEL_KEYS = ("backbone", "n_blocks", "activation", "k_eig", "weights", "enabled", "e4_fraction", "e4_scale",
-              "e4_normalise", "e3_evals", "zero_init", "width", "out_dim", "diffusion_k", "dropout",
-              "fmap_lambda", "fmap_mask", "coupling_weight", "coupling_tau", "coupling_samples")
+MODEL_KEYS = tuple(f.name for f in dataclasses.fields(SurfmnetConfig) if f.name not in NOT_MODEL_KEYS)
+#: :class:`TrainConfig` fields that are arguments of :func:`configs_from_workflow`, not preset fields
+NOT_SCHEDULE_KEYS = ("seed", "descriptor", "device", "preset")
 #: schedule fields of a preset (and of study overrides)
-SCHEDULE_KEYS = ("batch_size", "n_steps", "lr", "n_samples", "checkpoint_every", "precision", "max_seconds",
-                 "grad_norm_every", "lr_schedule", "warmup_steps", "lr_min_fraction", "monitor_every", "patience")
+SCHEDULE_KEYS = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.name not in NOT_SCHEDULE_KEYS)
 
 
 def configs_from_workflow(model: dict[str, Any], preset: dict[str, Any], seed: int, descriptor: str, device: str,
