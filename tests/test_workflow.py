@@ -402,6 +402,8 @@ def test_config_defaults_come_from_the_schema_and_mistakes_name_the_key(tmp_path
         ("train", {"preset": "nope"}, "train.preset"),
         ("evaluate", {"methods": ["surfmnet_sub", "magic"]}, "evaluate.methods[1]"),
         ("evaluate", {"fmap_k": 500}, "evaluate.fmap_k"),
+        ("datasets", {"synthetic": {**config["datasets"]["synthetic"], "preprocess": {"shot": {"raduis": 0.1}}}},
+         "'raduis' was unexpected"),
     ]:
         bad = small_config()
         bad[key] = {**bad[key], **value}
@@ -410,6 +412,30 @@ def test_config_defaults_come_from_the_schema_and_mistakes_name_the_key(tmp_path
         (project / "config" / "config.yaml").write_text(yaml.safe_dump(bad))
         proc = snakemake(project, "-n", check=False)
         assert proc.returncode != 0 and expected in proc.stdout + proc.stderr, (expected, proc.stderr[-1500:])
+
+
+def test_a_datasets_preprocess_override_is_checked_and_gets_no_defaults():
+    """`datasets.<d>.preprocess` takes the keys of `preprocess` (a typo is named), and validation
+    fills in no defaults there: the override keeps only what it sets, merged over the global section."""
+    from snakemake.exceptions import WorkflowError
+    from snakemake.utils import validate
+
+    from surfmnet.workflow.datasets import merge
+
+    schema = str(REPO / "workflow" / "schemas" / "config.schema.yaml")
+    config = small_config()
+    config["preprocess"] = {"k_eig": 200}
+    config["datasets"]["synthetic"]["preprocess"] = {"shot": {"radius": 0.1}}
+    validate(config, schema)
+    assert config["datasets"]["synthetic"]["preprocess"] == {"shot": {"radius": 0.1}}
+    merged = merge(config["preprocess"], config["datasets"]["synthetic"]["preprocess"])
+    assert merged["k_eig"] == 200 and merged["shot"] == {"radius": 0.1, "n_bins": 11}
+    for typo, key in [({"k_eigs": 100}, "k_eigs"), ({"shot": {"raduis": 0.1}}, "raduis"),
+                      ({"geodesics": {"method": "dijkstraa"}}, "dijkstraa")]:
+        config = small_config()
+        config["datasets"]["synthetic"]["preprocess"] = typo
+        with pytest.raises(WorkflowError, match=key):
+            validate(config, schema)
 
 
 def test_report_of_methods_without_training_needs_only_the_test_shapes(tmp_path):

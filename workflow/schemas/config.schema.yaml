@@ -19,6 +19,60 @@ $defs:
     description: method names <base>[_tta][_icp|_zo] (grammar in surfmnet/methods/names.py, checked by surfmnet/workflow/settings.py)
     type: array
     items: {type: string}
+  preprocess:
+    # per-shape preprocessing, without defaults: the `preprocess` section adds them, while a
+    # dataset's `preprocess` overrides only the keys it sets (validate would fill in defaults here)
+    type: object
+    additionalProperties: false
+    properties:
+      laplacian:
+        enum: [cotan, robust, auto]
+        description: >
+          cotan (manifold meshes only), robust (intrinsic Delaunay, accepts non-manifold input), or
+          auto (cotan where a mesh is manifold, robust where not, with a warning naming the file)
+      k_eig:
+        type: integer
+        minimum: 2
+        maximum: 1000
+        description: eigenpairs stored per shape; every other basis size must fit in it
+      shot:
+        type: object
+        additionalProperties: false
+        properties:
+          radius: {type: number, exclusiveMinimum: 0, maximum: 1, description: support radius / sqrt(area)}
+          n_bins: {type: integer, minimum: 1, maximum: 64, description: "bins per sector (32 x 11 = 352 dims)"}
+      wks:
+        type: object
+        additionalProperties: false
+        properties: {n_energies: {type: integer, minimum: 1}}
+      hks:
+        type: object
+        additionalProperties: false
+        properties: {n_times: {type: integer, minimum: 1}}
+      geodesics:
+        type: object
+        additionalProperties: false
+        properties:
+          method:
+            enum: [hybrid, heat, fmm, exact, dijkstra]
+            description: >
+              distances the tables are scored with: hybrid (exact MMP polyhedral distances within `radius` of
+              each source, where they provably are global, and the heat method beyond: the README's protocol),
+              heat method or fast marching (potpourri3d), exact MMP everywhere (pygeodesic; slow), or shortest
+              paths along mesh edges
+          radius:
+            type: number
+            exclusiveMinimum: 0
+            description: >
+              hybrid only - the exact neighbourhood of each source, in units of sqrt(area) (the meshes are
+              normalised to unit area)
+          subdivisions:
+            type: integer
+            minimum: 0
+            description: >
+              rounds of midpoint subdivision the heat / fmm solver (and hybrid's heat part) works on (the surface is unchanged; the
+              distances are restricted to the original vertices); each round quarters the edge length and costs
+              time. exact and dijkstra take 0 only (see docs/design/geometry_geodesics.md)
   model_fields:
     # fields of the SURFMNet network and loss (surfmnet.methods.surfmnet.SurfmnetConfig); `model` sets them,
     # a preset may override any of them
@@ -94,67 +148,24 @@ properties:
     type: string
     default: data
   preprocess:
-    type: object
-    additionalProperties: false
+    # the defaults; the keys and their constraints: $defs/preprocess (shared with datasets.<d>.preprocess)
+    $ref: "#/$defs/preprocess"
     default: {}
     properties:
-      laplacian:
-        enum: [cotan, robust, auto]
-        default: cotan
-        description: >
-          cotan (manifold meshes only), robust (intrinsic Delaunay, accepts non-manifold input), or
-          auto (cotan where a mesh is manifold, robust where not, with a warning naming the file)
-      k_eig:
-        type: integer
-        minimum: 2
-        maximum: 1000
-        default: 150
-        description: eigenpairs stored per shape; every other basis size must fit in it
+      laplacian: {default: cotan}
+      k_eig: {default: 150}
       shot:
-        type: object
-        additionalProperties: false
         default: {}
-        properties:
-          radius: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.05, description: support radius / sqrt(area)}
-          n_bins: {type: integer, minimum: 1, maximum: 64, default: 11, description: "bins per sector (32 x 11 = 352 dims)"}
+        properties: {radius: {default: 0.05}, n_bins: {default: 11}}
       wks:
-        type: object
-        additionalProperties: false
         default: {}
-        properties: {n_energies: {type: integer, minimum: 1, default: 100}}
+        properties: {n_energies: {default: 100}}
       hks:
-        type: object
-        additionalProperties: false
         default: {}
-        properties: {n_times: {type: integer, minimum: 1, default: 16}}
+        properties: {n_times: {default: 16}}
       geodesics:
-        type: object
-        additionalProperties: false
         default: {}
-        properties:
-          method:
-            enum: [hybrid, heat, fmm, exact, dijkstra]
-            default: hybrid
-            description: >
-              distances the tables are scored with: hybrid (exact MMP polyhedral distances within `radius` of
-              each source, where they provably are global, and the heat method beyond: the README's protocol),
-              heat method or fast marching (potpourri3d), exact MMP everywhere (pygeodesic; slow), or shortest
-              paths along mesh edges
-          radius:
-            type: number
-            exclusiveMinimum: 0
-            default: 0.1
-            description: >
-              hybrid only - the exact neighbourhood of each source, in units of sqrt(area) (the meshes are
-              normalised to unit area)
-          subdivisions:
-            type: integer
-            minimum: 0
-            default: 0
-            description: >
-              rounds of midpoint subdivision the heat / fmm solver (and hybrid's heat part) works on (the surface is unchanged; the
-              distances are restricted to the original vertices); each round quarters the edge length and costs
-              time. exact and dijkstra take 0 only (see docs/design/geometry_geodesics.md)
+        properties: {method: {default: hybrid}, radius: {default: 0.1}, subdivisions: {default: 0}}
   train:
     type: object
     additionalProperties: false
@@ -498,8 +509,8 @@ properties:
             the same shapes meshed differently)
           $ref: "#/$defs/name"
         preprocess:
-          description: overrides of the global `preprocess` section for this dataset
-          type: object
+          description: overrides of the global `preprocess` section for this dataset (the keys it sets)
+          $ref: "#/$defs/preprocess"
         generator:
           type: object
           additionalProperties: false
