@@ -256,6 +256,25 @@ def optimisation_k(wildcards):
     return k_sizes(wildcards)["fmap"]
 
 
+def evaluate_params():
+    """The params the evaluate rules (`evaluate`, `evaluate_variant`, `evaluate_ordered_pairs`) share: the
+    `evaluate` section, the bases and the network's input; each rule adds its seed, shapes and pairs."""
+    settings = config["evaluate"]
+    return dict(
+        code=code("evaluate"),
+        icp_iters=settings["icp_iters"],
+        icp_samples=settings["icp_samples"],
+        nn_precision=settings["nn_precision"],
+        precision=settings["precision"],
+        zoomout=lambda w: dict(settings["zoomout"], k_final=k_sizes(w)["zoomout"]),
+        fmap_basic_iters=settings["fmap_basic_iters"],
+        tta=settings["tta"],
+        k_eig=lambda w: optimisation_k(w),
+        descriptor=config["train"]["descriptor"],
+        device=config["train"]["device"],
+    )
+
+
 def study_preset(wildcards):
     """The preset study variants train with: `studies.preset` (the training study:
     `studies.training.preset`), else the dataset's own."""

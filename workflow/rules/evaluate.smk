@@ -21,21 +21,11 @@ rule evaluate:
     resources:
         mem_mb=4000,
     params:
-        code=code("evaluate"),
+        **evaluate_params(),
         seed=lambda w: int(w.seed),
         test=lambda w: dataset_of(w).test,
         pairs=lambda w: dataset_of(w).match_pairs(),
         evaluated=lambda w: evaluated_shapes(dataset_of(w)),
-        icp_iters=config["evaluate"]["icp_iters"],
-        icp_samples=config["evaluate"]["icp_samples"],
-        nn_precision=config["evaluate"]["nn_precision"],
-        precision=config["evaluate"]["precision"],
-        zoomout=lambda w: dict(config["evaluate"]["zoomout"], k_final=k_sizes(w)["zoomout"]),
-        fmap_basic_iters=config["evaluate"]["fmap_basic_iters"],
-        tta=config["evaluate"]["tta"],
-        k_eig=lambda w: optimisation_k(w),
-        descriptor=config["train"]["descriptor"],
-        device=config["train"]["device"],
     script:
         "../scripts/evaluate.py"
 

@@ -49,22 +49,12 @@ use rule evaluate as evaluate_variant with:
     wildcard_constraints:
         study="k_sensitivity",
     params:
-        code=code("evaluate"),
+        **evaluate_params(),
         seed=STUDY_SEED,
         method="surfmnet_sub",
         test=lambda w: study_shapes(dataset_of(w)),
         pairs=lambda w: study_pairs(dataset_of(w)),
         evaluated=lambda w: study_evaluated(dataset_of(w)),
-        icp_iters=config["evaluate"]["icp_iters"],
-        icp_samples=config["evaluate"]["icp_samples"],
-        nn_precision=config["evaluate"]["nn_precision"],
-        precision=config["evaluate"]["precision"],
-        zoomout=lambda w: dict(config["evaluate"]["zoomout"], k_final=k_sizes(w)["zoomout"]),
-        fmap_basic_iters=config["evaluate"]["fmap_basic_iters"],
-        tta=config["evaluate"]["tta"],
-        k_eig=lambda w: optimisation_k(w),
-        descriptor=config["train"]["descriptor"],
-        device=config["train"]["device"],
 
 
 rule evaluate_snapshots:
@@ -290,21 +280,11 @@ use rule evaluate as evaluate_ordered_pairs with:
     benchmark:
         "results/benchmarks/{dataset}/evaluate_ordered_dijkstra/seed{seed}/{method}.tsv"
     params:
-        code=code("evaluate"),
+        **evaluate_params(),
         seed=lambda w: int(w.seed),
         test=lambda w: dataset_of(w).test,
         pairs=lambda w: dataset_of(w).ordered_pairs(),
         evaluated=lambda w: evaluated_shapes(dataset_of(w)),
-        icp_iters=config["evaluate"]["icp_iters"],
-        icp_samples=config["evaluate"]["icp_samples"],
-        nn_precision=config["evaluate"]["nn_precision"],
-        precision=config["evaluate"]["precision"],
-        zoomout=lambda w: dict(config["evaluate"]["zoomout"], k_final=k_sizes(w)["zoomout"]),
-        fmap_basic_iters=config["evaluate"]["fmap_basic_iters"],
-        tta=config["evaluate"]["tta"],
-        k_eig=lambda w: optimisation_k(w),
-        descriptor=config["train"]["descriptor"],
-        device=config["train"]["device"],
 
 
 rule protocol_study:
