@@ -379,7 +379,8 @@ def planned_resources(proc_stdout: str) -> dict[str, dict[str, str]]:
 
 def test_documented_cluster_command_applies_the_cluster_profile(tmp_path):
     """`snakemake --profile workflow/profiles/slurm ...` (README) plans with the profile's resources,
-    not the rules' local defaults, though the default workflow profile is loaded as well."""
+    not the rules' local defaults, though the default workflow profile is loaded as well, and groups
+    the per-shape preprocessing jobs."""
     project = make_project(tmp_path)
     proc = subprocess.run([*SNAKEMAKE, "--profile", "workflow/profiles/slurm", "-n", "results/synthetic"],
                           cwd=project, capture_output=True, text=True, timeout=300)
@@ -388,6 +389,8 @@ def test_documented_cluster_command_applies_the_cluster_profile(tmp_path):
     assert cluster["train"]["mem_mb"] == "16000" and cluster["train"]["runtime"] == "240"
     assert cluster["train"]["gpu"] == "1"
     assert cluster["evaluate"]["mem_mb"] == "8000" and cluster["geodesics"]["mem_mb"] == "4000"
+    # the per-shape preprocessing of up to 50 shapes is one cluster job: here all 5 shapes
+    assert proc.stdout.count("Group job preprocess") == 1
     local = planned_resources(snakemake(project, "-n", "results/synthetic").stdout)
     assert local["train"]["mem_mb"] == "4000" and "gpu" not in local["train"]
 

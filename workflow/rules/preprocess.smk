@@ -1,4 +1,5 @@
-# Per-shape preprocessing: one job per shape and stage, independent, parallel under --cores N.
+# Per-shape preprocessing: one job per shape and stage, independent, parallel under --cores N. On a cluster
+# the stages but geodesics share the group "preprocess": 50 shapes per job (workflow/profiles/slurm).
 
 
 rule synthetic_shape:
@@ -10,6 +11,8 @@ rule synthetic_shape:
     wildcard_constraints:
         dataset=_alternation(GENERATED),
         shape=r"shape_\d+",
+    group:
+        "preprocess"
     conda:
         "../envs/surfmnet.yaml"
     params:
@@ -31,6 +34,8 @@ rule prepare_mesh:
         "logs/{dataset}/prepare_mesh/{shape}.log",
     benchmark:
         "results/benchmarks/{dataset}/prepare_mesh/{shape}.tsv"
+    group:
+        "preprocess"
     conda:
         "../envs/surfmnet.yaml"
     params:
@@ -52,6 +57,8 @@ rule spectral:
         "logs/{dataset}/spectral/{shape}.log",
     benchmark:
         "results/benchmarks/{dataset}/spectral/{shape}.tsv"
+    group:
+        "preprocess"
     conda:
         "../envs/surfmnet.yaml"
     params:
@@ -72,6 +79,8 @@ rule cache:
         "logs/{dataset}/cache/{shape}.log",
     benchmark:
         "results/benchmarks/{dataset}/cache/{shape}.tsv"
+    group:
+        "preprocess"
     conda:
         "../envs/surfmnet.yaml"
     params:
@@ -94,6 +103,8 @@ rule operators:
         "logs/{dataset}/operators/{shape}.log",
     benchmark:
         "results/benchmarks/{dataset}/operators/{shape}.tsv"
+    group:
+        "preprocess"
     conda:
         "../envs/surfmnet.yaml"
     params:
