@@ -14,6 +14,7 @@ from surfmnet.evaluation.evaluate import evaluate_method
 from surfmnet.methods.checkpoint import load_model, save_checkpoint
 from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
 from surfmnet.methods.training import train
+from surfmnet.specs import EvaluationSpec
 
 N_SHAPES, TEST = 6, ("shape_004", "shape_005")
 
@@ -103,7 +104,7 @@ def test_incompatible_inputs_are_named(dataset, tmp_path):
 
 
 def test_pair_loss_vanishes_on_a_shape_matched_to_itself(dataset, tmp_path):
-    from surfmnet.evaluation.studies import pair_losses
+    from surfmnet.evaluation.study_runs import pair_losses
 
     _, caches, _ = dataset
     model = SURFMNet(SurfmnetConfig(**MODEL, in_dim=352))
@@ -123,7 +124,7 @@ def test_optimised_maps_use_their_own_basis_size(dataset, tmp_path):
     for method, k, expected in [("surfmnet_sub", 20, 30), ("fmap_ours_opt_sub", 20, 20), ("fmap_basic", 25, 25)]:
         out = tmp_path / method
         evaluate_method(method, None if method == "fmap_basic" else tmp_path / "m.pt", test_caches, geodesics,
-                        [TEST], out, k_eig=k, fmap_basic_iters=3, progress=False)
+                        [TEST], out, EvaluationSpec(fmap_k=k, fmap_basic_iters=3), progress=False)
         assert json.loads((out / "timing.json").read_text())["k_eig"] == expected, method
 
 

@@ -27,7 +27,8 @@ from surfmnet.workflow.settings import (  # noqa: E402
     diffusion_fields,
     named_preset,
 )
-from surfmnet.evaluation.studies import ABLATION_VARIANTS, describe_schedule, variant_slug  # noqa: E402
+from surfmnet.workflow.study_specs import ABLATION_VARIANTS, describe_schedule, variant_slug  # noqa: E402
+from surfmnet.specs import EvaluationSpec  # noqa: E402
 
 check_config(config)
 
@@ -256,20 +257,24 @@ def optimisation_k(wildcards):
     return k_sizes(wildcards)["fmap"]
 
 
-def evaluate_params():
+def evaluation_spec(wildcards, seed=None):
+    """The evaluation record (EvaluationSpec, as plain values) of the wildcards' dataset: the
+    `evaluate` section with its basis sizes resolved, seeded by the wildcards' seed (or ``seed``)."""
+    return EvaluationSpec.from_config(
+        config["evaluate"],
+        fmap_k=optimisation_k(wildcards),
+        zoomout_k=k_sizes(wildcards)["zoomout"],
+        seed=int(wildcards.seed) if seed is None else seed,
+    ).as_dict()
+
+
+def evaluate_params(seed=None):
     """The params the evaluate rules (`evaluate`, `evaluate_variant`, `evaluate_ordered_pairs`) share: the
-    `evaluate` section, the bases and the network's input; each rule adds its seed, shapes and pairs."""
-    settings = config["evaluate"]
+    evaluation record (seeded by the `seed` wildcard, or ``seed``) and the network's input; each rule adds
+    its shapes and pairs."""
     return dict(
         code=code("evaluate"),
-        icp_iters=settings["icp_iters"],
-        icp_samples=settings["icp_samples"],
-        nn_precision=settings["nn_precision"],
-        precision=settings["precision"],
-        zoomout=lambda w: dict(settings["zoomout"], k_final=k_sizes(w)["zoomout"]),
-        fmap_basic_iters=settings["fmap_basic_iters"],
-        tta=settings["tta"],
-        k_eig=lambda w: optimisation_k(w),
+        evaluation=lambda w: evaluation_spec(w, seed=seed),
         descriptor=config["train"]["descriptor"],
         device=config["train"]["device"],
     )

@@ -22,7 +22,6 @@ rule evaluate:
         mem_mb=4000,
     params:
         **evaluate_params(),
-        seed=lambda w: int(w.seed),
         test=lambda w: dataset_of(w).test,
         pairs=lambda w: dataset_of(w).match_pairs(),
         evaluated=lambda w: evaluated_shapes(dataset_of(w)),

@@ -49,8 +49,7 @@ use rule evaluate as evaluate_variant with:
     wildcard_constraints:
         study="k_sensitivity",
     params:
-        **evaluate_params(),
-        seed=STUDY_SEED,
+        **evaluate_params(seed=STUDY_SEED),
         method="surfmnet_sub",
         test=lambda w: study_shapes(dataset_of(w)),
         pairs=lambda w: study_pairs(dataset_of(w)),
@@ -281,7 +280,6 @@ use rule evaluate as evaluate_ordered_pairs with:
         "results/benchmarks/{dataset}/evaluate_ordered_dijkstra/seed{seed}/{method}.tsv"
     params:
         **evaluate_params(),
-        seed=lambda w: int(w.seed),
         test=lambda w: dataset_of(w).test,
         pairs=lambda w: dataset_of(w).ordered_pairs(),
         evaluated=lambda w: evaluated_shapes(dataset_of(w)),
