@@ -379,7 +379,8 @@ def planned_resources(proc_stdout: str) -> dict[str, dict[str, str]]:
 
 def test_documented_cluster_command_applies_the_cluster_profile(tmp_path):
     """`snakemake --profile workflow/profiles/slurm ...` (README) plans with the profile's resources,
-    not the rules' local defaults, though the default workflow profile is loaded as well."""
+    not the rules' local defaults, though the default workflow profile is loaded as well, and groups
+    the per-shape preprocessing jobs."""
     project = make_project(tmp_path)
     proc = subprocess.run([*SNAKEMAKE, "--profile", "workflow/profiles/slurm", "-n", "results/synthetic"],
                           cwd=project, capture_output=True, text=True, timeout=300)
@@ -388,6 +389,8 @@ def test_documented_cluster_command_applies_the_cluster_profile(tmp_path):
     assert cluster["train"]["mem_mb"] == "16000" and cluster["train"]["runtime"] == "240"
     assert cluster["train"]["gpu"] == "1"
     assert cluster["evaluate"]["mem_mb"] == "8000" and cluster["geodesics"]["mem_mb"] == "4000"
+    # the per-shape preprocessing of up to 50 shapes is one cluster job: here all 5 shapes
+    assert proc.stdout.count("Group job preprocess") == 1
     local = planned_resources(snakemake(project, "-n", "results/synthetic").stdout)
     assert local["train"]["mem_mb"] == "4000" and "gpu" not in local["train"]
 
@@ -402,6 +405,8 @@ def test_config_defaults_come_from_the_schema_and_mistakes_name_the_key(tmp_path
         ("train", {"preset": "nope"}, "train.preset"),
         ("evaluate", {"methods": ["surfmnet_sub", "magic"]}, "evaluate.methods[1]"),
         ("evaluate", {"fmap_k": 500}, "evaluate.fmap_k"),
+        ("datasets", {"synthetic": {**config["datasets"]["synthetic"], "preprocess": {"shot": {"raduis": 0.1}}}},
+         "'raduis' was unexpected"),
     ]:
         bad = small_config()
         bad[key] = {**bad[key], **value}
@@ -410,6 +415,30 @@ def test_config_defaults_come_from_the_schema_and_mistakes_name_the_key(tmp_path
         (project / "config" / "config.yaml").write_text(yaml.safe_dump(bad))
         proc = snakemake(project, "-n", check=False)
         assert proc.returncode != 0 and expected in proc.stdout + proc.stderr, (expected, proc.stderr[-1500:])
+
+
+def test_a_datasets_preprocess_override_is_checked_and_gets_no_defaults():
+    """`datasets.<d>.preprocess` takes the keys of `preprocess` (a typo is named), and validation
+    fills in no defaults there: the override keeps only what it sets, merged over the global section."""
+    from snakemake.exceptions import WorkflowError
+    from snakemake.utils import validate
+
+    from surfmnet.workflow.datasets import merge
+
+    schema = str(REPO / "workflow" / "schemas" / "config.schema.yaml")
+    config = small_config()
+    config["preprocess"] = {"k_eig": 200}
+    config["datasets"]["synthetic"]["preprocess"] = {"shot": {"radius": 0.1}}
+    validate(config, schema)
+    assert config["datasets"]["synthetic"]["preprocess"] == {"shot": {"radius": 0.1}}
+    merged = merge(config["preprocess"], config["datasets"]["synthetic"]["preprocess"])
+    assert merged["k_eig"] == 200 and merged["shot"] == {"radius": 0.1, "n_bins": 11}
+    for typo, key in [({"k_eigs": 100}, "k_eigs"), ({"shot": {"raduis": 0.1}}, "raduis"),
+                      ({"geodesics": {"method": "dijkstraa"}}, "dijkstraa")]:
+        config = small_config()
+        config["datasets"]["synthetic"]["preprocess"] = typo
+        with pytest.raises(WorkflowError, match=key):
+            validate(config, schema)
 
 
 def test_report_of_methods_without_training_needs_only_the_test_shapes(tmp_path):

@@ -268,6 +268,18 @@ def evaluation_spec(wildcards, seed=None):
     ).as_dict()
 
 
+def evaluate_params(seed=None):
+    """The params the evaluate rules (`evaluate`, `evaluate_variant`, `evaluate_ordered_pairs`) share: the
+    evaluation record (seeded by the `seed` wildcard, or ``seed``) and the network's input; each rule adds
+    its shapes and pairs."""
+    return dict(
+        code=code("evaluate"),
+        evaluation=lambda w: evaluation_spec(w, seed=seed),
+        descriptor=config["train"]["descriptor"],
+        device=config["train"]["device"],
+    )
+
+
 def study_preset(wildcards):
     """The preset study variants train with: `studies.preset` (the training study:
     `studies.training.preset`), else the dataset's own."""

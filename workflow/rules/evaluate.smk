@@ -21,13 +21,10 @@ rule evaluate:
     resources:
         mem_mb=4000,
     params:
-        code=code("evaluate"),
+        **evaluate_params(),
         test=lambda w: dataset_of(w).test,
         pairs=lambda w: dataset_of(w).match_pairs(),
         evaluated=lambda w: evaluated_shapes(dataset_of(w)),
-        evaluation=lambda w: evaluation_spec(w),
-        descriptor=config["train"]["descriptor"],
-        device=config["train"]["device"],
     script:
         "../scripts/evaluate.py"
 

@@ -49,14 +49,11 @@ use rule evaluate as evaluate_variant with:
     wildcard_constraints:
         study="k_sensitivity",
     params:
-        code=code("evaluate"),
+        **evaluate_params(seed=STUDY_SEED),
         method="surfmnet_sub",
         test=lambda w: study_shapes(dataset_of(w)),
         pairs=lambda w: study_pairs(dataset_of(w)),
         evaluated=lambda w: study_evaluated(dataset_of(w)),
-        evaluation=lambda w: evaluation_spec(w, seed=STUDY_SEED),
-        descriptor=config["train"]["descriptor"],
-        device=config["train"]["device"],
 
 
 rule evaluate_snapshots:
@@ -283,13 +280,10 @@ use rule evaluate as evaluate_ordered_pairs with:
     benchmark:
         "results/benchmarks/{dataset}/evaluate_ordered_dijkstra/seed{seed}/{method}.tsv"
     params:
-        code=code("evaluate"),
+        **evaluate_params(),
         test=lambda w: dataset_of(w).test,
         pairs=lambda w: dataset_of(w).ordered_pairs(),
         evaluated=lambda w: evaluated_shapes(dataset_of(w)),
-        evaluation=lambda w: evaluation_spec(w),
-        descriptor=config["train"]["descriptor"],
-        device=config["train"]["device"],
 
 
 rule protocol_study:
