@@ -4,7 +4,6 @@ parameters read back into the record its descriptors were computed with."""
 from pathlib import Path
 
 import pytest
-import yaml
 
 from surfmnet.cache import read_h5
 from surfmnet.specs import EvaluationSpec, PreprocessSpec
@@ -13,12 +12,13 @@ SCHEMA = Path(__file__).resolve().parents[1] / "workflow/schemas/config.schema.y
 
 
 def _section_defaults(name: str) -> dict:
-    """A schema section with every default filled in, one level of nested objects deep (as
-    snakemake's validate fills them)."""
-    section = yaml.safe_load(SCHEMA.read_text())["properties"][name]["properties"]
-    return {key: ({k: v["default"] for k, v in prop["properties"].items() if "default" in v}
-                  if prop.get("type") == "object" else prop.get("default"))
-            for key, prop in section.items()}
+    """A config section as the workflow sees it with nothing set: the schema's defaults, filled in
+    by the same validation the Snakefile runs."""
+    from snakemake.utils import validate
+
+    config: dict = {}
+    validate(config, str(SCHEMA))
+    return config[name]
 
 
 def _preprocess_defaults() -> dict:

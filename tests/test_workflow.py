@@ -3,6 +3,7 @@ project's synthetic dataset (preprocessing only, then end to end)."""
 
 from __future__ import annotations
 
+import csv
 import json
 import shutil
 import subprocess
@@ -259,11 +260,14 @@ def test_studies_run_on_synthetic_data(tmp_path):
                          "texture": {"n_pairs": 1, "methods": ["surfmnet_sub", "surfmnet_all_zo"]}}
     config["studies"]["training"] = {"seconds": 3, "n_pairs": 1, "snapshots": 2, "preset": None,
                                      "variants": {"plain": {}, "identity_start": {"zero_init": True}}}
+    config["studies"]["schedule"] = {"preset": None, "snapshot_every": 5, "variants": {
+        "as_preset": {}, "cosine_monitored": {"n_steps": 10, "lr_schedule": "cosine", "warmup_steps": 2,
+                                              "monitor_every": 5}}}
     config["presets"]["smoke"]["n_steps"] = 15
     project = make_project(tmp_path, config)
     studies = project / "results" / "studies" / "synthetic"
     targets = [str(studies.relative_to(project) / t) for t in
-               ("ablation.md", "k_sensitivity.png", "correlation.png", "texture", "training.md")]
+               ("ablation.md", "k_sensitivity.png", "correlation.png", "texture", "training.md", "schedule.md")]
     snakemake(project, *targets)
     ablation = (studies / "ablation.md").read_text()
     assert ablation.count("\n| E") == 9 and "| E1+E2+E3+E4 |" in ablation and "0.044" in ablation
@@ -282,6 +286,16 @@ def test_studies_run_on_synthetic_data(tmp_path):
     assert curve[-1]["step"] == 15 or curve[-1]["seconds"] >= 3  # the schedule or the budget ended it
     pictures = list((studies / "texture").glob("*.png"))
     assert [p.name for p in pictures] == ["shape_005__shape_006.png"]  # texture pictures show test pairs
+    # the schedule study: each variant its own steps, snapshots by steps, the monitored one logs val_total
+    schedule = (studies / "schedule.md").read_text()
+    assert "# Schedule study: synthetic" in schedule and "each variant's own steps" in schedule
+    rows = {r["variant"]: r for r in csv.DictReader(open(studies / "schedule.csv"))}
+    assert set(rows) == {"as_preset", "cosine_monitored"} and rows["as_preset"]["steps"] == "15"
+    assert rows["cosine_monitored"]["steps"] == "10" and int(rows["cosine_monitored"]["model_step"]) in (5, 10)
+    steps = [p["step"] for p in json.loads((studies / "schedule" / "as_preset" / "curve.json").read_text())]
+    assert steps == [5, 10, 15]
+    log = (studies / "schedule" / "cosine_monitored" / "train.csv").read_text().splitlines()
+    assert log[0].endswith("val_total") and log[5].split(",")[-1] != ""  # the validation loss at step 5
 
     # the captioned report of the studies (the command the README gives)
     snakemake(project, "--report", "report.html", *targets)
