@@ -15,8 +15,8 @@ from scipy.spatial import cKDTree
 _KDTREE_MAX_DIM = 8
 
 # Brute force works on chunks of queries whose (chunk, N) distance block holds about this many
-# entries (4 MiB in float32): a block that stays in cache makes the search 2-3x faster than
-# one of 64 MiB (benchmarks/bench_evaluate.py), and memory stays bounded for large meshes.
+# entries (4 MiB in float32): a block that stays in cache is faster than a larger one (measured by
+# benchmarks/bench_evaluate.py; docs/results.md), and memory stays bounded for large meshes.
 _BRUTE_BLOCK = 2**20
 
 def knn_query(data: np.ndarray, query: np.ndarray, batch: int | None = None,
@@ -60,7 +60,7 @@ def knn_query(data: np.ndarray, query: np.ndarray, batch: int | None = None,
     out = np.empty(query.shape[0], dtype=np.int64)
     for s in range(0, query.shape[0], batch):
         d2 = torch.addmm(sq[None, :], query_t[s : s + batch], data_t.T, alpha=-2.0)  # (b, N) shifted squared distances
-        # min(dim).indices: same first-minimum rule as argmin, and about 1.5x faster on CPU
+        # min(dim).indices: same first-minimum rule as argmin, and faster on CPU
         out[s : s + batch] = d2.min(dim=1).indices.numpy()
     return out
 

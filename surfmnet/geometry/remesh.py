@@ -494,9 +494,8 @@ def carry_correspondence(
     pts = ov[oc]
     tri, _ = closest_surface_points(nv, nf, pts)
     # candidates: the landing triangle's corners and their two-rings (the one-ring
-    # alone misses the nearest vertex in ~0.5% of cases on FAUST because the new
-    # surface is a chordal approximation, so the closest new triangle can sit one
-    # ring off the nearest vertex)
+    # alone can miss the nearest vertex: the new surface is a chordal approximation,
+    # so the closest new triangle can sit one ring off the nearest vertex)
     n = len(nv)
     he = half_edges(nf)
     adj = sp.csr_matrix((np.ones(len(he), dtype=bool), (he[:, 0], he[:, 1])), shape=(n, n))
