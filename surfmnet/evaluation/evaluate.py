@@ -158,6 +158,11 @@ def single_threaded_blas(fn):
     return wrapper
 
 
+def nn_dtype(spec: EvaluationSpec) -> type:
+    """The dtype of the nearest-neighbour searches ``spec.nn_precision`` asks for."""
+    return np.float32 if spec.nn_precision == "float32" else np.float64
+
+
 def refined_map(C_21: np.ndarray, s1: EvalShape, s2: EvalShape, refine: str | None,
                 spec: EvaluationSpec) -> tuple[np.ndarray, np.ndarray]:
     """A functional map refined as a method's suffix asks, and the point map read from it.
@@ -167,9 +172,9 @@ def refined_map(C_21: np.ndarray, s1: EvalShape, s2: EvalShape, refine: str | No
     Returns the refined C_21 and p2p_12 (V_1,), each source vertex's target vertex, from nearest
     neighbours in ``spec.nn_precision``. The workflow's evaluation and ``surfmnet match`` call it.
     """
-    nn_dtype = np.float32 if spec.nn_precision == "float32" else np.float64
+    dtype = nn_dtype(spec)
     if refine == "icp":
-        C_21 = icp_refine(C_21, s2.evecs, s1.evecs, n_iters=spec.icp_iters, dtype=nn_dtype,
+        C_21 = icp_refine(C_21, s2.evecs, s1.evecs, n_iters=spec.icp_iters, dtype=dtype,
                           n_samples=spec.icp_samples, seed=spec.seed)
     elif refine == "zo":
         k_final = min(spec.zoomout_k or s1.evecs.shape[1], s1.evecs.shape[1], s2.evecs.shape[1])
@@ -177,7 +182,7 @@ def refined_map(C_21: np.ndarray, s1: EvalShape, s2: EvalShape, refine: str | No
                        step=spec.zoomout_step)
     elif refine is not None:
         raise ValueError(f"unknown refinement {refine!r}: icp, zo or none")
-    return C_21, p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=nn_dtype)
+    return C_21, p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=dtype)
 
 
 @single_threaded_blas
@@ -211,7 +216,6 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
     per pair offsets) and ``timing.json``. Geodesic matrices are streamed: one target at a time.
     """
     parsed, spec = parse_method(method), spec or EvaluationSpec()
-    nn_dtype = np.float32 if spec.nn_precision == "float32" else np.float64
     k_eig, seed = spec.fmap_k, spec.seed
     out_dir = Path(out_dir)
     (out_dir / "maps").mkdir(parents=True, exist_ok=True)
@@ -294,7 +298,7 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
                 C_21 = functional_maps(s1, s2)
             test_seconds = 0.0
             tta_seconds_all.append(tta_seconds)
-        p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=nn_dtype)
+        p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=nn_dtype(spec))
         test_seconds += time.perf_counter() - t
         post_seconds = 0.0
         if parsed["refine"] is not None:
