@@ -91,11 +91,13 @@ STEP = textwrap.dedent("""
         feats = t_(wks(s["evals"], s["evecs"], n_energies=100))
         # the `diffusion` section of config/config.yaml (argv[6]); diffusion_step: the network and E1..E3 only;
         # coupled_step: + the coupling term on every vertex (a V x V soft map); sampled_step: the default
-        from surfmnet.methods.train_config import configs_from_workflow
+        from surfmnet.methods.train_config import configs_from_run
+        from surfmnet.specs import RunSpec
         section = json.loads(sys.argv[6])
         variant = {"diffusion_step": {"fmap_lambda": 0.0, "coupling_weight": 0.0, "coupling_samples": 0},
                    "coupled_step": {"coupling_samples": 0}, "sampled_step": {}}[step]
-        cfg, _ = configs_from_workflow(section["model"], section["preset"], 0, "wks", "cpu", overrides=variant)
+        cfg, _ = configs_from_run(RunSpec.from_config(section["model"], section["preset"], variant, descriptor="wks",
+                                                      device="cpu"))
         cfg = dataclasses.replace(cfg, in_dim=feats.shape[1])
         model = SURFMNet(cfg)
         opt = torch.optim.Adam(model.parameters(), 1e-3)

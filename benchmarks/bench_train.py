@@ -24,8 +24,9 @@ import yaml
 
 from surfmnet.methods.devices import PRECISIONS, describe_device, native_bf16
 from surfmnet.methods.surfmnet import SURFMNet
-from surfmnet.methods.train_config import configs_from_workflow
+from surfmnet.methods.train_config import configs_from_run
 from surfmnet.methods.train_data import ShapeTensors, sample_batch
+from surfmnet.specs import RunSpec
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -64,7 +65,7 @@ def main() -> None:
           f"{os.environ.get('OMP_WAIT_POLICY', 'unset')}")
     config = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
     preset = dict(config["presets"][args.preset], name=args.preset)
-    cfg, tcfg = configs_from_workflow(config["model"], preset, 0, "shot", "cpu")
+    cfg, tcfg = configs_from_run(RunSpec.from_config(config["model"], preset, device="cpu"))
     V, K, D = 5000, 150, cfg.in_dim
     g = torch.Generator().manual_seed(0)
     shapes = synthetic_shapes(V, K, D, g)

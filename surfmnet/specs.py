@@ -1,4 +1,5 @@
-"""Torch-free run records: what a shape was preprocessed with and how a method is evaluated.
+"""Torch-free run records: what a shape was preprocessed with, how a network is trained and how a
+method is evaluated.
 
 Each is built once from the validated workflow config (or from what a cache or checkpoint
 recorded) and passed whole to the package functions, which keep no defaults of their own.
@@ -102,3 +103,45 @@ class EvaluationSpec:
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """A training run: its model and schedule fields after the one merge, and what the run is fed.
+
+    ``fields`` is the workflow's ``model`` section (or the DiffusionNet methods' fields), then the
+    preset's entries over it, then a study variant's ``overrides``: whatever is named last wins, so a
+    preset's ``k_eig`` is the network's K. The split into model and schedule fields, and the check of
+    every name, happen where the run is built (:func:`surfmnet.methods.train_config.configs_from_run`).
+    ``preset``: the preset's name; ``seed``, ``descriptor``, ``device``: as the ``train`` section.
+    """
+
+    fields: Mapping[str, Any]
+    preset: str = "custom"
+    seed: int = 0
+    descriptor: str = "shot"
+    device: str = "auto"
+
+    @classmethod
+    def from_config(cls, model: Mapping[str, Any], preset: Mapping[str, Any],
+                    overrides: Mapping[str, Any] | None = None, **run: Any) -> RunSpec:
+        """From a ``model`` section, a preset (with its ``name``, as ``named_preset`` gives it) and a
+        study variant's ``overrides``; ``run``: ``seed``, ``descriptor``, ``device``."""
+        merged = {**model, **{k: v for k, v in preset.items() if k != "name"}, **(overrides or {})}
+        return cls(fields=merged, preset=str(preset.get("name", "custom")), **run)
+
+    @property
+    def k(self) -> int:
+        """The network's basis size K (``k_eig`` after the merge)."""
+        return int(self.fields["k_eig"])
+
+    def get(self, name: str, default: Any = None) -> Any:
+        """A merged field, or ``default`` when no section names it."""
+        return self.fields.get(name, default)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "fields": dict(self.fields)}
+
+    @classmethod
+    def from_dict(cls, record: Mapping[str, Any]) -> RunSpec:
+        return cls(**record)

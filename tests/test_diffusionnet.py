@@ -168,19 +168,20 @@ def test_dropout_is_random_in_training_only_and_zero_changes_nothing(creature):
 
 def test_dropout_and_fmap_mask_travel_from_the_workflow_to_the_network():
     from surfmnet.methods.surfmnet import SURFMNet
-    from surfmnet.methods.train_config import configs_from_workflow
+    from surfmnet.methods.train_config import configs_from_run
+    from surfmnet.specs import RunSpec
 
     preset = {"batch_size": 1, "n_steps": 1, "lr": 1e-3, "n_samples": 0}
     model = {**DIFFUSION, "dropout": 0.2, "fmap_mask": "resolvent"}
     del model["n_samples"]
-    config, _ = configs_from_workflow(model, preset, 0, "wks", "cpu")
+    config, _ = configs_from_run(RunSpec.from_config(model, preset))
     assert config.dropout == 0.2 and config.fmap_mask == "resolvent"
     net = SURFMNet(config).net
     assert {m.p for m in net.modules() if isinstance(m, torch.nn.Dropout)} == {0.2}
-    config, _ = configs_from_workflow(model, {**preset, "dropout": 0.0, "fmap_mask": "laplacian"}, 0, "wks", "cpu")
+    config, _ = configs_from_run(RunSpec.from_config(model, {**preset, "dropout": 0.0, "fmap_mask": "laplacian"}))
     assert config.dropout == 0.0 and config.fmap_mask == "laplacian"
     with pytest.raises(ValueError, match="dropout"):
-        configs_from_workflow({**model, "dropout": 1.0}, preset, 0, "wks", "cpu")
+        configs_from_run(RunSpec.from_config({**model, "dropout": 1.0}, preset))
 
 
 def test_long_diffusion_tends_to_the_mean(creature):

@@ -1,4 +1,4 @@
-"""Workflow settings resolved from the config: the FMNet baseline's capped schedule."""
+"""Workflow settings resolved from the config: the FMNet baseline's capped schedule and the basis sizes."""
 
 from surfmnet.workflow.settings import capped_schedule
 
@@ -20,3 +20,41 @@ def test_no_cap_keeps_the_preset():
     preset = {"n_steps": 10, "max_seconds": 300}
     assert capped_schedule(preset, None) == preset
     assert "max_seconds" not in capped_schedule({"n_steps": 10}, None)
+
+
+def _config(**evaluate):
+    return {"model": {"k_eig": 120, "diffusion_k": 128},
+            "evaluate": {"fmap_k": None, "zoomout": {"k_final": 120}, **evaluate},
+            "studies": {"k_values": [20, 150]}}
+
+
+def test_basis_sizes_take_the_network_k_from_the_run_record():
+    from surfmnet.specs import RunSpec
+    from surfmnet.workflow.settings import basis_sizes
+
+    config = _config()
+    run = RunSpec.from_config(config["model"], {"name": "cpu", "k_eig": 30})
+    sizes = basis_sizes(config, run, 150)
+    assert sizes == {"stored": 150, "model": 30, "fmap": 30, "zoomout": 120}
+    assert basis_sizes(_config(fmap_k=100), run, 110)["zoomout"] == 110  # clamped to what is stored
+    diffusion = RunSpec.from_config({**config["model"], "k_eig": 80}, {"name": "diffusion_cpu"})
+    sizes = basis_sizes(config, run, 150, diffusion=diffusion, studies=True)
+    assert (sizes["diffusion_fmap"], sizes["diffusion"], sizes["studies"]) == (80, 128, 150)
+
+
+def test_a_basis_larger_than_stored_names_both_keys():
+    import pytest
+
+    from surfmnet.errors import ConfigError
+    from surfmnet.specs import RunSpec
+    from surfmnet.workflow.settings import basis_sizes
+
+    config = _config()
+    run = RunSpec.from_config(config["model"], {"name": "cpu", "k_eig": 60})
+    with pytest.raises(ConfigError, match=r"preset 'cpu'.* = 60 .* 50 .*faust.*datasets\.faust\.preprocess\.k_eig"):
+        basis_sizes(config, run, 50, "faust")
+    with pytest.raises(ConfigError, match=r"diffusion\.model\.diffusion_k = 128"):
+        basis_sizes(config, RunSpec.from_config(config["model"], {"name": "cpu", "k_eig": 30}), 120,
+                    diffusion=RunSpec.from_config(config["model"], {"name": "d", "k_eig": 80}))
+    with pytest.raises(ConfigError, match=r"studies\.k_values = 150"):
+        basis_sizes(config, RunSpec.from_config(config["model"], {"name": "cpu", "k_eig": 30}), 120, studies=True)

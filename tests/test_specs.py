@@ -60,3 +60,31 @@ def test_resolved_fields_override_the_section():
 def test_nearest_neighbour_precision_is_checked():
     with pytest.raises(ValueError, match="nn_precision"):
         EvaluationSpec(nn_precision="float16")
+
+
+def test_run_record_merges_model_then_preset_then_overrides():
+    from surfmnet.specs import RunSpec
+
+    model = {"k_eig": 120, "n_blocks": 7, "activation": "elu"}
+    preset = {"name": "cpu", "batch_size": 4, "n_steps": 8000, "lr": 1e-3, "n_samples": 1000, "k_eig": 30,
+              "n_blocks": 3}
+    run = RunSpec.from_config(model, preset, {"n_blocks": 5}, seed=2, descriptor="wks", device="cpu")
+    assert run.k == 30 and run.get("n_blocks") == 5 and run.get("activation") == "elu"
+    assert run.preset == "cpu" and "name" not in run.fields and (run.seed, run.descriptor) == (2, "wks")
+    assert RunSpec.from_config(model, {"name": "p", "batch_size": 1}).k == 120  # no preset K: the model's
+    assert RunSpec.from_dict(run.as_dict()) == run
+
+
+def test_run_record_splits_into_the_configs_a_training_takes():
+    from surfmnet.methods.train_config import configs_from_run
+    from surfmnet.specs import RunSpec
+
+    schema_model = _section_defaults("model")
+    preset = {"name": "cpu", "batch_size": 4, "n_steps": 80, "lr": 1e-3, "n_samples": 100, "k_eig": 30,
+              "lr_schedule": "cosine"}
+    model_config, train_config = configs_from_run(RunSpec.from_config(schema_model, preset, seed=3))
+    assert (model_config.k_eig, model_config.n_samples, model_config.n_blocks) == (30, 100, schema_model["n_blocks"])
+    assert (train_config.n_steps, train_config.lr_schedule, train_config.seed, train_config.preset) == (
+        80, "cosine", 3, "cpu")
+    with pytest.raises(ValueError, match=r"\['n_step'\].*'cpu'"):
+        configs_from_run(RunSpec.from_config(schema_model, preset, {"n_step": 10}))

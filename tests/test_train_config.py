@@ -16,9 +16,10 @@ from surfmnet.methods.train_config import (
     NOT_MODEL_KEYS,
     SCHEDULE_KEYS,
     TrainConfig,
-    configs_from_workflow,
+    configs_from_run,
     learning_rate,
 )
+from surfmnet.specs import RunSpec
 
 SCHEMA = Path(__file__).resolve().parents[1] / "workflow/schemas/config.schema.yaml"
 
@@ -78,7 +79,7 @@ def test_schema_model_and_preset_fields_are_the_dataclass_fields_with_their_defa
     for name in MODEL_KEYS:
         assert "default" not in preset["properties"][name], f"presets.<p>.{name}: a preset only overrides `model`"
     assert set(props["diffusion"]["properties"]["model"]["properties"]) <= set(MODEL_KEYS)
-    # what configs_from_workflow passes on from the train section
+    # what a run record carries from the train section
     for name in ("descriptor", "device"):
         assert props["train"]["properties"][name]["default"] == train_defaults[name], f"train.{name}"
 
@@ -86,8 +87,8 @@ def test_schema_model_and_preset_fields_are_the_dataclass_fields_with_their_defa
 def test_preset_schedule_fields_reach_the_train_config():
     preset = {"batch_size": 2, "n_steps": 10, "lr": 1e-3, "n_samples": 100, "lr_schedule": "cosine",
               "warmup_steps": 3, "monitor_every": 5, "patience": 2}
-    _, train_config = configs_from_workflow({}, preset, 0, "shot", "cpu", overrides={"lr_min_fraction": 0.1})
+    _, train_config = configs_from_run(RunSpec.from_config({}, preset, {"lr_min_fraction": 0.1}, device="cpu"))
     assert (train_config.lr_schedule, train_config.warmup_steps, train_config.lr_min_fraction,
             train_config.monitor_every, train_config.patience) == ("cosine", 3, 0.1, 5, 2)
-    with pytest.raises(ValueError, match="unknown training overrides"):
-        configs_from_workflow({}, preset, 0, "shot", "cpu", overrides={"fmap_eps": 1e-3})
+    with pytest.raises(ValueError, match=r"unknown model or schedule fields \['fmap_eps'\]"):
+        configs_from_run(RunSpec.from_config({}, preset, {"fmap_eps": 1e-3}))

@@ -1,5 +1,5 @@
-"""A training run's settings: the schedule dataclass (``TrainConfig``), its translation from the
-workflow's ``model`` and ``presets`` sections, and the learning-rate schedule.
+"""A training run's settings: the schedule dataclass (``TrainConfig``), its translation from a run
+record (:class:`~surfmnet.specs.RunSpec`), and the learning-rate schedule.
 
 Details: ``docs/design/methods_training.md``.
 """
@@ -9,10 +9,10 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any
 
 from surfmnet.methods.devices import PRECISION_CHOICES
 from surfmnet.methods.surfmnet import SurfmnetConfig
+from surfmnet.specs import RunSpec
 
 LR_SCHEDULES = ("constant", "cosine")
 
@@ -70,33 +70,33 @@ class TrainConfig:
 NOT_MODEL_KEYS = ("in_dim", "n_samples", "bn_running_stats", "fmap_eps")
 #: model fields a workflow ``model`` section, a preset or a study override may set
 MODEL_KEYS = tuple(f.name for f in dataclasses.fields(SurfmnetConfig) if f.name not in NOT_MODEL_KEYS)
-#: :class:`TrainConfig` fields that are arguments of :func:`configs_from_workflow`, not preset fields
+#: :class:`TrainConfig` fields a run record carries beside its merged fields, not preset fields
 NOT_SCHEDULE_KEYS = ("seed", "descriptor", "device", "preset")
 #: schedule fields of a preset (and of study overrides)
 SCHEDULE_KEYS = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.name not in NOT_SCHEDULE_KEYS)
 
 
-def configs_from_workflow(model: dict[str, Any], preset: dict[str, Any], seed: int, descriptor: str, device: str,
-                          overrides: dict[str, Any] | None = None) -> tuple[SurfmnetConfig, TrainConfig]:
-    """Model and training configs from the workflow's ``model`` section and a ``presets`` entry.
+def configs_from_run(run: RunSpec) -> tuple[SurfmnetConfig, TrainConfig]:
+    """Model and training configs of a run record: its merged fields split into model fields
+    (:data:`MODEL_KEYS`, plus the schedule's ``n_samples``) and schedule fields
+    (:data:`SCHEDULE_KEYS`).
 
-    A preset may override any model field (:data:`MODEL_KEYS`, e.g. ``k_eig``); ``overrides``
-    (studies) may override any model or schedule field (e.g. ``enabled`` for the ablation,
-    ``k_eig`` for the K sensitivity, ``n_samples`` for the training study).
+    Raises
+    ------
+    ValueError
+        When a field is neither (a study override or preset entry with a typo), naming it.
     """
-    fields = {name: model[name] for name in MODEL_KEYS if name in model}
-    fields.update({name: preset[name] for name in MODEL_KEYS if name in preset})
-    fields["n_samples"] = preset["n_samples"]
-    overrides = dict(overrides or {})
-    fields.update({k: v for k, v in overrides.items() if k in MODEL_KEYS})
-    schedule = {k: preset[k] for k in SCHEDULE_KEYS if k in preset}
-    schedule.update({k: v for k, v in overrides.items() if k in SCHEDULE_KEYS})
-    unknown = set(overrides) - set(MODEL_KEYS) - set(SCHEDULE_KEYS)
+    fields = dict(run.fields)
+    unknown = set(fields) - set(MODEL_KEYS) - set(SCHEDULE_KEYS)
     if unknown:
-        raise ValueError(f"unknown training overrides {sorted(unknown)}")
-    train_config = TrainConfig(**schedule, seed=seed, descriptor=descriptor, device=device,
-                               preset=preset.get("name", "custom"))
-    return SurfmnetConfig(**fields), train_config
+        raise ValueError(f"unknown model or schedule fields {sorted(unknown)} in the run of preset {run.preset!r}")
+    model = {name: fields[name] for name in MODEL_KEYS if name in fields}
+    if "n_samples" in fields:
+        model["n_samples"] = fields["n_samples"]
+    schedule = {name: fields[name] for name in SCHEDULE_KEYS if name in fields}
+    train_config = TrainConfig(**schedule, seed=run.seed, descriptor=run.descriptor, device=run.device,
+                               preset=run.preset)
+    return SurfmnetConfig(**model), train_config
 
 
 def learning_rate(step: int, n_steps: int, lr: float, schedule: str = "constant", warmup_steps: int = 0,

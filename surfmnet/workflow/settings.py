@@ -12,6 +12,7 @@ from typing import Any
 
 from surfmnet.errors import ConfigError
 from surfmnet.methods.names import parse_method
+from surfmnet.specs import RunSpec
 
 
 def named_preset(config: Mapping[str, Any], name: str, key: str) -> dict[str, Any]:
@@ -35,28 +36,27 @@ def diffusion_fields(config: Mapping[str, Any]) -> dict[str, Any]:
     return {**config["model"], **config["diffusion"]["model"]}
 
 
-def basis_sizes(config: Mapping[str, Any], preset: Mapping[str, Any], stored: int,
-                dataset: str | None = None, studies: bool = False, diffusion: bool = False) -> dict[str, int]:
+def basis_sizes(config: Mapping[str, Any], run: RunSpec, stored: int, dataset: str | None = None,
+                studies: bool = False, diffusion: RunSpec | None = None) -> dict[str, int]:
     """Every basis size a dataset's run uses, resolved in one place.
 
     Parameters
     ----------
     config : the validated workflow config
-    preset : the training preset of the dataset (``presets.<name>``, with ``name``)
+    run : the run record of the dataset's SURFMNet trainings (or a study's); its ``k`` is the network's K
     stored : eigenpairs preprocessing stores for the dataset (``preprocess.k_eig``, or the
         dataset's ``preprocess`` override)
     studies : also resolve (and check) the K-sensitivity study's largest K
-    diffusion : also resolve (and check) the DiffusionNet methods' bases (only a run that trains
-        them needs ``diffusion.model.diffusion_k`` eigenpairs)
+    diffusion : the DiffusionNet methods' run record, to resolve (and check) their bases too (only a
+        run that trains them needs ``diffusion.model.diffusion_k`` eigenpairs)
 
     Returns
     -------
-    dict with ``stored``; ``model`` (the network's K: ``presets.<name>.k_eig``, else
-    ``model.k_eig``); ``fmap`` (Fmap Basic / Fmap Ours Opt: ``evaluate.fmap_k``, else the
-    model's K); ``zoomout`` (ZoomOut's final K: ``evaluate.zoomout.k_final`` clamped to what is
-    stored); with ``diffusion``, ``diffusion_fmap`` and ``diffusion`` (the DiffusionNet methods'
-    map basis and diffusion basis); with ``studies``, ``studies`` (the largest of
-    ``studies.k_values``).
+    dict with ``stored``; ``model`` (the network's K); ``fmap`` (Fmap Basic / Fmap Ours Opt:
+    ``evaluate.fmap_k``, else the model's K); ``zoomout`` (ZoomOut's final K:
+    ``evaluate.zoomout.k_final`` clamped to what is stored); with ``diffusion``, ``diffusion_fmap``
+    and ``diffusion`` (the DiffusionNet methods' map basis and diffusion basis); with ``studies``,
+    ``studies`` (the largest of ``studies.k_values``).
 
     Raises
     ------
@@ -64,17 +64,15 @@ def basis_sizes(config: Mapping[str, Any], preset: Mapping[str, Any], stored: in
         When a basis needs more eigenpairs than are stored, naming both keys.
     """
     where = f"datasets.{dataset}.preprocess.k_eig or preprocess.k_eig" if dataset else "preprocess.k_eig"
-    model_key = f"presets.{preset.get('name')}.k_eig" if "k_eig" in preset else "model.k_eig"
-    sizes = {"stored": int(stored), "model": int(preset.get("k_eig", config["model"]["k_eig"]))}
+    sizes = {"stored": int(stored), "model": run.k}
     fmap_k = config["evaluate"].get("fmap_k")
     sizes["fmap"] = int(fmap_k) if fmap_k else sizes["model"]
     sizes["zoomout"] = min(int(config["evaluate"]["zoomout"]["k_final"]), sizes["stored"])
-    checks = [("model", model_key), ("fmap", "evaluate.fmap_k")]
-    if diffusion:
-        fields = diffusion_fields(config)
-        diffusion_preset = config["presets"].get(config["diffusion"]["preset"], {})
-        sizes["diffusion_fmap"] = int(diffusion_preset.get("k_eig", fields["k_eig"]))
-        sizes["diffusion"] = int(diffusion_preset.get("diffusion_k", fields["diffusion_k"]))
+    checks = [("model", f"the network's K (k_eig of preset {run.preset!r}, else of `model`)"),
+              ("fmap", "evaluate.fmap_k")]
+    if diffusion is not None:
+        sizes["diffusion_fmap"] = diffusion.k
+        sizes["diffusion"] = int(diffusion.fields["diffusion_k"])
         checks += [("diffusion_fmap", "diffusion.model.k_eig"), ("diffusion", "diffusion.model.diffusion_k")]
     if studies:
         sizes["studies"] = max(config["studies"]["k_values"], default=sizes["model"])

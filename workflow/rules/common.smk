@@ -28,7 +28,7 @@ from surfmnet.workflow.settings import (  # noqa: E402
     named_preset,
 )
 from surfmnet.workflow.study_specs import ABLATION_VARIANTS, describe_schedule, variant_slug  # noqa: E402
-from surfmnet.specs import EvaluationSpec  # noqa: E402
+from surfmnet.specs import EvaluationSpec, RunSpec  # noqa: E402
 
 check_config(config)
 
@@ -115,32 +115,32 @@ def training_operators(wildcards, setting):
     return operator_files(source.name, source.shapes_for(setting))
 
 
-def monitored_shapes(wildcards, schedule):
-    """(dataset, validation shapes) whose unsupervised loss a training run with this schedule monitors
-    (its `monitor_every`), from the dataset the networks train on; None when the schedule does not monitor."""
-    if not schedule.get("monitor_every"):
+def monitored_shapes(wildcards, run):
+    """(dataset, validation shapes) whose unsupervised loss a training run (a RunSpec) monitors (its
+    `monitor_every`), from the dataset the networks train on; None when the run does not monitor."""
+    if not run.get("monitor_every"):
         return None
     source = training_source(wildcards)
     if len(source.val) < 2:
         raise ValueError(
-            f"preset {schedule.get('name')!r} sets monitor_every, which needs at least two validation shapes of "
+            f"preset {run.preset!r} sets monitor_every, which needs at least two validation shapes of "
             f"dataset {source.name!r}; set datasets.{source.name}.split.val (or monitor_every: 0)"
         )
     return source.name, list(source.val)
 
 
-def monitor_caches(wildcards, schedule):
-    """Caches of the monitored validation shapes (monitored_shapes); none without monitoring."""
-    chosen = monitored_shapes(wildcards, schedule)
+def monitor_caches(wildcards, run):
+    """Caches of the validation shapes a run monitors (monitored_shapes); none without monitoring."""
+    chosen = monitored_shapes(wildcards, run)
     return cache_files(*chosen) if chosen else []
 
 
-def monitor_operators(wildcards, schedule, model=None):
-    """DiffusionNet operator files of the monitored validation shapes; none without monitoring or when
-    the backbone (the schedule's, else `model`'s; None: the diffusion methods) is not diffusion."""
-    if model is not None and schedule.get("backbone", model["backbone"]) != "diffusion":
+def monitor_operators(wildcards, run):
+    """DiffusionNet operator files of the validation shapes a run monitors; none without monitoring or
+    when the run's backbone is not diffusion."""
+    if run.get("backbone") != "diffusion":
         return []
-    chosen = monitored_shapes(wildcards, schedule)
+    chosen = monitored_shapes(wildcards, run)
     return operator_files(*chosen) if chosen else []
 
 
@@ -153,23 +153,48 @@ def operator_input(wildcards):
     diffusion_* methods, and surfmnet_* when `model.backbone` is diffusion)."""
     spec = parse_method(wildcards.method)
     diffusion = spec["backbone"] == "diffusion" or (
-        spec["base"].startswith("surfmnet")
-        and preset(wildcards).get("backbone", config["model"]["backbone"]) == "diffusion"
+        spec["base"].startswith("surfmnet") and run_spec(wildcards).get("backbone") == "diffusion"
     )
     if not diffusion:
         return []
     return operator_files(wildcards.dataset, dataset_of(wildcards).test)
 
 
-def diffusion_model():
-    """Model fields of the diffusion backbone: the `model` section overridden by `diffusion.model`."""
-    return diffusion_fields(config)
+def run_spec(wildcards, chosen=None, overrides=None, diffusion=False):
+    """The run record (surfmnet.specs.RunSpec) of a training of the wildcards' dataset: the `model` section
+    (diffusion: with `diffusion.model` over it), the preset `chosen` (default: the dataset's; diffusion:
+    `diffusion.preset`) over that, a study variant's `overrides` last; seeded by the `seed` wildcard (studies:
+    the first of `train.seeds`)."""
+    if diffusion:
+        model, descriptor = diffusion_fields(config), config["diffusion"]["descriptor"]
+        chosen = chosen or named_preset(config, config["diffusion"]["preset"], "diffusion.preset")
+    else:
+        model, descriptor = config["model"], config["train"]["descriptor"]
+        chosen = chosen or preset(wildcards)
+    return RunSpec.from_config(
+        model,
+        chosen,
+        overrides,
+        seed=int(getattr(wildcards, "seed", STUDY_SEED)),
+        descriptor=descriptor,
+        device=config["train"]["device"],
+    )
+
+
+def diffusion_run(wildcards):
+    """The DiffusionNet methods' run record, once their bases are checked against the stored eigenpairs."""
+    k_sizes(wildcards, diffusion=True)
+    return run_spec(wildcards, diffusion=True)
+
+
+def variant_run(wildcards):
+    """A study variant's run record: the study's preset with the variant's overrides."""
+    return run_spec(wildcards, study_preset(wildcards), study_overrides(wildcards.study, wildcards.variant))
 
 
 def surfmnet_operators(wildcards):
-    """Operator files `train` needs: its training shapes' when `model.backbone` (or the
-    preset's) is diffusion, else none."""
-    if preset(wildcards).get("backbone", config["model"]["backbone"]) != "diffusion":
+    """Operator files `train` needs: its training shapes' when the run's backbone is diffusion, else none."""
+    if run_spec(wildcards).get("backbone") != "diffusion":
         return []
     return training_operators(wildcards, wildcards.setting)
 
@@ -242,14 +267,13 @@ def k_sizes(wildcards, chosen=None, studies=False, diffusion=False):
     """Every basis size of the wildcards' dataset (surfmnet.workflow.settings.basis_sizes)."""
     ds = dataset_of(wildcards)
     return basis_sizes(
-        config, chosen or preset(wildcards), ds.preprocess["k_eig"], ds.name, studies=studies, diffusion=diffusion
+        config,
+        run_spec(wildcards, chosen),
+        ds.preprocess["k_eig"],
+        ds.name,
+        studies=studies,
+        diffusion=run_spec(wildcards, diffusion=True) if diffusion else None,
     )
-
-
-def diffusion_preset(wildcards):
-    """The DiffusionNet methods' preset, once their bases are checked against the stored eigenpairs."""
-    k_sizes(wildcards, diffusion=True)
-    return named_preset(config, config["diffusion"]["preset"], "diffusion.preset")
 
 
 def optimisation_k(wildcards):
@@ -359,11 +383,6 @@ def study_overrides(study, variant):
     if study == "correlation":
         return {}
     raise ValueError(f"unknown study {study!r}")
-
-
-def variant_schedule(wildcards):
-    """A study variant's schedule: its preset with the variant's overrides."""
-    return dict(study_preset(wildcards), **study_overrides(wildcards.study, wildcards.variant))
 
 
 def study_snapshots(study, n_steps):

@@ -12,7 +12,8 @@
 use rule train as train_variant with:
     input:
         caches=lambda w: cache_files(w.dataset, dataset_of(w).train),
-        monitor=lambda w: monitor_caches(w, variant_schedule(w)),
+        monitor=lambda w: monitor_caches(w, variant_run(w)),
+        monitor_operators=lambda w: monitor_operators(w, variant_run(w)),
     output:
         model="results/studies/{dataset}/{study}/{variant}/model.pt",
         log_csv="results/studies/{dataset}/{study}/{variant}/train.csv",
@@ -25,13 +26,8 @@ use rule train as train_variant with:
         study="ablation|k_sensitivity|training|schedule|correlation",
     params:
         code=code("train"),
-        model=config["model"],
-        preset=lambda w: study_preset(w),
-        seed=STUDY_SEED,
-        descriptor=config["train"]["descriptor"],
-        device=config["train"]["device"],
-        overrides=lambda w: study_overrides(w.study, w.variant),
-        snapshots=lambda w: study_snapshots(w.study, study_preset(w)["n_steps"]),
+        run=lambda w: variant_run(w).as_dict(),
+        snapshots=lambda w: study_snapshots(w.study, variant_run(w).get("n_steps")),
         resume="results/studies/{dataset}/{study}/{variant}/resume.pt",
 
 

@@ -9,8 +9,8 @@ rule train:
     input:
         caches=lambda w: training_caches(w, w.setting),
         operators=surfmnet_operators,
-        monitor=lambda w: monitor_caches(w, preset(w)),
-        monitor_operators=lambda w: monitor_operators(w, preset(w), config["model"]),
+        monitor=lambda w: monitor_caches(w, run_spec(w)),
+        monitor_operators=lambda w: monitor_operators(w, run_spec(w)),
     output:
         model="results/models/{dataset}/seed{seed}/surfmnet_{setting}.pt",
         log_csv="results/models/{dataset}/seed{seed}/surfmnet_{setting}.csv",
@@ -25,11 +25,7 @@ rule train:
         mem_mb=4000,
     params:
         code=code("train"),
-        model=config["model"],
-        preset=lambda w: preset(w),
-        seed=lambda w: int(w.seed),
-        descriptor=config["train"]["descriptor"],
-        device=config["train"]["device"],
+        run=lambda w: run_spec(w).as_dict(),
         resume="results/models/{dataset}/seed{seed}/resume_{setting}.pt",
     script:
         "../scripts/train.py"
@@ -39,8 +35,8 @@ use rule train as train_diffusion with:
     input:
         caches=lambda w: training_caches(w, w.setting),
         operators=lambda w: training_operators(w, w.setting),
-        monitor=lambda w: monitor_caches(w, diffusion_preset(w)),
-        monitor_operators=lambda w: monitor_operators(w, diffusion_preset(w)),
+        monitor=lambda w: monitor_caches(w, diffusion_run(w)),
+        monitor_operators=lambda w: monitor_operators(w, diffusion_run(w)),
     output:
         model="results/models/{dataset}/seed{seed}/diffusion_{setting}.pt",
         log_csv="results/models/{dataset}/seed{seed}/diffusion_{setting}.csv",
@@ -50,11 +46,7 @@ use rule train as train_diffusion with:
         "results/benchmarks/{dataset}/train/seed{seed}/diffusion_{setting}.tsv"
     params:
         code=code("train"),
-        model=diffusion_model(),
-        preset=diffusion_preset,
-        seed=lambda w: int(w.seed),
-        descriptor=config["diffusion"]["descriptor"],
-        device=config["train"]["device"],
+        run=lambda w: diffusion_run(w).as_dict(),
         resume="results/models/{dataset}/seed{seed}/resume_diffusion_{setting}.pt",
 
 
@@ -78,11 +70,7 @@ rule train_fmnet:
         mem_mb=4000,
     params:
         code=code("train_fmnet"),
-        model=config["model"],
-        preset=lambda w: fmnet_preset(w),
-        seed=lambda w: int(w.seed),
-        descriptor=config["train"]["descriptor"],
-        device=config["train"]["device"],
+        run=lambda w: run_spec(w, fmnet_preset(w)).as_dict(),
         resume="results/models/{dataset}/seed{seed}/resume_fmnet.pt",
     script:
         "../scripts/train_fmnet.py"

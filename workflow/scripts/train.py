@@ -6,13 +6,13 @@ sys.path.insert(0, str(Path(snakemake.scriptdir).resolve().parents[1]))  # the c
 import torch
 
 from surfmnet.workflow.glue import run_rule
-from surfmnet.methods.train_config import configs_from_workflow
+from surfmnet.methods.train_config import configs_from_run
 from surfmnet.methods.training import train
+from surfmnet.specs import RunSpec
 
 torch.set_num_threads(snakemake.threads)
 p = snakemake.params
-model_config, train_config = configs_from_workflow(p.model, p.preset, p.seed, p.descriptor, p.device,
-                                                   overrides=p.get("overrides", {}))
+model_config, train_config = configs_from_run(RunSpec.from_dict(p.run))
 snapshots = p.get("snapshots", {}) or {}
 snapshot_dir = snakemake.output.get("snapshots")
 if snapshot_dir:
