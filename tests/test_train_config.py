@@ -60,25 +60,26 @@ def test_model_keys_are_the_config_fields_the_workflow_sets():
 
 def test_schema_model_and_preset_fields_are_the_dataclass_fields_with_their_defaults():
     schema = yaml.safe_load(SCHEMA.read_text())
-    props = schema["properties"]
+    props, defs = schema["properties"], schema["$defs"]
     model_defaults, train_defaults = _defaults(SurfmnetConfig), _defaults(TrainConfig)
-    # model: every field once in $defs, every field in the `model` section with the dataclass default
-    assert set(schema["$defs"]["model_fields"]) == set(MODEL_KEYS)
+    # every model field once in $defs/model, every schedule field once in $defs/schedule, neither with a default
+    assert set(defs["model"]["properties"]) == set(MODEL_KEYS)
+    assert set(defs["schedule"]["properties"]) == set(SCHEDULE_KEYS)
+    for name, field in {**defs["model"]["properties"], **defs["schedule"]["properties"]}.items():
+        assert "default" not in field, f"$defs: {name} (a preset, diffusion.model or a study variant would get it)"
+    # the `model` section: every field with the dataclass default
     model = props["model"]["properties"]
     assert set(model) == set(MODEL_KEYS)
     for name in MODEL_KEYS:
         assert model[name]["default"] == model_defaults[name], f"model.{name}"
-    # presets: the schedule fields (defaults as TrainConfig's where the schema has one) and the model fields
+    # presets: the schedule fields, each with TrainConfig's default or required; model fields get no default
     preset = props["presets"]["additionalProperties"]
-    assert set(preset["properties"]) == set(SCHEDULE_KEYS) | set(MODEL_KEYS)
+    assert set(preset["properties"]) <= set(SCHEDULE_KEYS)
     for name in SCHEDULE_KEYS:
-        if "default" in preset["properties"][name]:
+        if name in preset["properties"]:
             assert preset["properties"][name]["default"] == train_defaults[name], f"presets.<p>.{name}"
         else:
             assert name in preset["required"], f"presets.<p>.{name} has neither a default nor is required"
-    for name in MODEL_KEYS:
-        assert "default" not in preset["properties"][name], f"presets.<p>.{name}: a preset only overrides `model`"
-    assert set(props["diffusion"]["properties"]["model"]["properties"]) <= set(MODEL_KEYS)
     # what a run record carries from the train section
     for name in ("descriptor", "device"):
         assert props["train"]["properties"][name]["default"] == train_defaults[name], f"train.{name}"

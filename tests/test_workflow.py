@@ -455,6 +455,35 @@ def test_a_datasets_preprocess_override_is_checked_and_gets_no_defaults():
             validate(config, schema)
 
 
+def test_presets_study_variants_and_diffusion_model_share_the_field_schemas():
+    """A preset, a study variant and `diffusion.model` take the model and schedule fields of `$defs` (a typo or
+    a bad value is named); a preset gets the schedule defaults, a variant none (it overrides its preset)."""
+    from snakemake.exceptions import WorkflowError
+    from snakemake.utils import validate
+
+    schema = str(REPO / "workflow" / "schemas" / "config.schema.yaml")
+    config = small_config()
+    config["studies"] = {"schedule": {"variants": {"short": {"n_steps": 5, "k_eig": 20}}}}
+    validate(config, schema)
+    assert config["studies"]["schedule"]["variants"]["short"] == {"n_steps": 5, "k_eig": 20}
+    assert config["presets"]["smoke"]["lr_schedule"] == "constant" and config["presets"]["smoke"]["patience"] == 0
+    for section, bad, key in [
+        ("variant", {"n_stpes": 5}, "n_stpes"),
+        ("variant", {"lr_schedule": "linear"}, "linear"),
+        ("preset", {"k_eigs": 20}, "k_eigs"),
+        ("diffusion", {"widht": 64}, "widht"),
+    ]:
+        config = small_config()
+        if section == "variant":
+            config["studies"] = {"schedule": {"variants": {"v": bad}}}
+        elif section == "preset":
+            config["presets"]["smoke"].update(bad)
+        else:
+            config["diffusion"] = {"model": bad}
+        with pytest.raises(WorkflowError, match=key):
+            validate(config, schema)
+
+
 def test_report_of_methods_without_training_needs_only_the_test_shapes(tmp_path):
     config = small_config()
     config["evaluate"]["methods"] = ["fmap_basic"]

@@ -73,70 +73,130 @@ $defs:
               rounds of midpoint subdivision the heat / fmm solver (and hybrid's heat part) works on (the surface is unchanged; the
               distances are restricted to the original vertices); each round quarters the edge length and costs
               time. exact and dijkstra take 0 only (see docs/design/geometry_geodesics.md)
-  model_fields:
-    # fields of the SURFMNet network and loss (surfmnet.methods.surfmnet.SurfmnetConfig); `model` sets them,
-    # a preset may override any of them
-    n_blocks: {type: integer, minimum: 0, description: residual blocks of the descriptor network}
-    activation:
-      enum: [elu, relu_bn]
-      description: elu (the paper's text) or relu_bn (FC-BN-ReLU, the authors' released code)
-    k_eig: {type: integer, minimum: 2, description: basis size K of the network's functional maps}
-    weights:
-      description: w1..w4 of E1 (bijectivity), E2 (orthogonality), E3 (Laplacian), E4 (descriptor products)
-      type: array
-      items: {type: number, minimum: 0}
-      minItems: 4
-      maxItems: 4
-    enabled:
-      description: switches of E1..E4
-      type: array
-      items: {type: boolean}
-      minItems: 4
-      maxItems: 4
-    e4_fraction: {type: number, exclusiveMinimum: 0, maximum: 1, description: fraction of channels E4 draws per step}
-    e4_scale:
-      enum: [full, authors]
-      description: >
-        E4's operators on the sampled vertices: full (sampled mass rescaled by V/n, an estimate of
-        the whole-shape operator) or authors (the sampled mass as it is, as the released code: E4 x (n/V)^2)
-    e4_normalise: {type: boolean, description: E4 on per-channel unit-norm descriptors (scale-free)}
-    e3_evals:
-      enum: [raw, normalised]
-      description: E3 on the stored eigenvalues (raw, the paper) or on lambda / lambda_K per shape
-    zero_init: {type: boolean, description: each residual branch starts at zero (the network starts as the identity)}
-    backbone:
-      enum: [resmlp, diffusion]
-      description: the feature network, the paper's residual MLP or DiffusionNet (Sharp et al. 2022)
-    width: {type: integer, minimum: 1, description: "DiffusionNet: width of its blocks"}
-    out_dim: {type: integer, minimum: 1, description: "DiffusionNet: width of its output features"}
-    diffusion_k: {type: integer, minimum: 2, description: "DiffusionNet: eigenpairs of its learned diffusion"}
-    dropout:
-      type: number
-      minimum: 0
-      exclusiveMaximum: 1
-      description: >
-        DiffusionNet: dropout probability before each linear layer of a block's MLP but the first
-        (as the reference MiniMLP; 0 - none)
-    fmap_lambda:
-      type: number
-      minimum: 0
-      description: >
-        weight of the mask regulariser inside the map solve, relative to ||A_1||_F^2 / K (the
-        features' mean squared singular value; 0 - the paper's plain least squares)
-    fmap_mask:
-      enum: [laplacian, resolvent]
-      description: >
-        the map solve's mask when fmap_lambda > 0 - laplacian (GeomFmaps, (l1_j - l2_i)^2 on
-        lambda / lambda_K per shape) or resolvent (ULRSSM, gamma 0.5; docs/design/diffusionnet.md)
-    coupling_weight:
-      type: number
-      minimum: 0
-      description: weight of the spatial-spectral coupling term (soft point maps vs solved maps; 0 - off)
-    coupling_tau: {type: number, exclusiveMinimum: 0, description: softmax temperature of the coupling term}
-    coupling_samples:
-      type: integer
-      minimum: 0
-      description: vertices per shape the coupling term's soft map uses, drawn each step (0 - every vertex)
+  model:
+    # fields of the SURFMNet network and loss (surfmnet.methods.surfmnet.SurfmnetConfig), without defaults:
+    # the `model` section adds them; a preset, `diffusion.model` and a study variant override any of them
+    type: object
+    properties:
+      n_blocks: {type: integer, minimum: 0, description: residual blocks of the descriptor network}
+      activation:
+        enum: [elu, relu_bn]
+        description: elu (the paper's text) or relu_bn (FC-BN-ReLU, the authors' released code)
+      k_eig: {type: integer, minimum: 2, description: basis size K of the network's functional maps}
+      weights:
+        description: w1..w4 of E1 (bijectivity), E2 (orthogonality), E3 (Laplacian), E4 (descriptor products)
+        type: array
+        items: {type: number, minimum: 0}
+        minItems: 4
+        maxItems: 4
+      enabled:
+        description: switches of E1..E4
+        type: array
+        items: {type: boolean}
+        minItems: 4
+        maxItems: 4
+      e4_fraction: {type: number, exclusiveMinimum: 0, maximum: 1, description: fraction of channels E4 draws per step}
+      e4_scale:
+        enum: [full, authors]
+        description: >
+          E4's operators on the sampled vertices: full (sampled mass rescaled by V/n, an estimate of
+          the whole-shape operator) or authors (the sampled mass as it is, as the released code: E4 x (n/V)^2)
+      e4_normalise: {type: boolean, description: E4 on per-channel unit-norm descriptors (scale-free)}
+      e3_evals:
+        enum: [raw, normalised]
+        description: E3 on the stored eigenvalues (raw, the paper) or on lambda / lambda_K per shape
+      zero_init: {type: boolean, description: each residual branch starts at zero (the network starts as the identity)}
+      backbone:
+        enum: [resmlp, diffusion]
+        description: the feature network, the paper's residual MLP or DiffusionNet (Sharp et al. 2022)
+      width: {type: integer, minimum: 1, description: "DiffusionNet: width of its blocks"}
+      out_dim: {type: integer, minimum: 1, description: "DiffusionNet: width of its output features"}
+      diffusion_k: {type: integer, minimum: 2, description: "DiffusionNet: eigenpairs of its learned diffusion"}
+      dropout:
+        type: number
+        minimum: 0
+        exclusiveMaximum: 1
+        description: >
+          DiffusionNet: dropout probability before each linear layer of a block's MLP but the first
+          (as the reference MiniMLP; 0 - none)
+      fmap_lambda:
+        type: number
+        minimum: 0
+        description: >
+          weight of the mask regulariser inside the map solve, relative to ||A_1||_F^2 / K (the
+          features' mean squared singular value; 0 - the paper's plain least squares)
+      fmap_mask:
+        enum: [laplacian, resolvent]
+        description: >
+          the map solve's mask when fmap_lambda > 0 - laplacian (GeomFmaps, (l1_j - l2_i)^2 on
+          lambda / lambda_K per shape) or resolvent (ULRSSM, gamma 0.5; docs/design/diffusionnet.md)
+      coupling_weight:
+        type: number
+        minimum: 0
+        description: weight of the spatial-spectral coupling term (soft point maps vs solved maps; 0 - off)
+      coupling_tau: {type: number, exclusiveMinimum: 0, description: softmax temperature of the coupling term}
+      coupling_samples:
+        type: integer
+        minimum: 0
+        description: vertices per shape the coupling term's soft map uses, drawn each step (0 - every vertex)
+  schedule:
+    # fields of a training schedule (surfmnet.methods.train_config.TrainConfig), without defaults: a preset
+    # adds them
+    type: object
+    properties:
+      batch_size: {type: integer, minimum: 1, description: pairs per step}
+      n_steps: {type: integer, minimum: 1}
+      lr: {type: number, exclusiveMinimum: 0, description: Adam learning rate}
+      n_samples: {type: integer, minimum: 0, description: "vertices sampled per shape per step (0: every vertex)"}
+      checkpoint_every: {type: integer, minimum: 1, description: steps between rolling checkpoints}
+      precision:
+        enum: [auto, float32, bf16]
+        description: >-
+          bf16 runs the descriptor network under bfloat16 autocast; maps and losses stay float32;
+          auto - bf16 where the device computes it natively (CUDA; a CPU with AVX512-BF16 or AMX), else
+          float32 (emulated bf16 is many times slower than float32)
+      max_seconds:
+        type: [number, "null"]
+        exclusiveMinimum: 0
+        description: wall-clock budget of a training run (null - none)
+      grad_norm_every:
+        type: integer
+        minimum: 0
+        description: steps between logged gradient norms of each weighted term (0 - never)
+      lr_schedule:
+        enum: [constant, cosine]
+        description: >-
+          learning rate per step - constant, or cosine - a half cosine from lr down to lr * lr_min_fraction at
+          n_steps (the schedule follows n_steps also when max_seconds ends the run first); with a schedule
+          or a warm-up, logged as the training log's lr column
+      warmup_steps:
+        type: integer
+        minimum: 0
+        description: linear warm-up of the learning rate from ~0 to lr over this many steps, before either schedule (0 - none)
+      lr_min_fraction:
+        type: number
+        minimum: 0
+        maximum: 1
+        description: the cosine schedule's final learning rate as a fraction of lr
+      monitor_every:
+        type: integer
+        minimum: 0
+        description: >-
+          every this many steps (and at n_steps), the unsupervised loss (no ground truth) on fixed pairs of the
+          dataset's validation shapes (split.val, at least two; up to 16 pairs, each with one fixed vertex sample),
+          logged as val_total; the written model is then the one with the lowest val_total, not the last
+          (0 - never; the last model)
+      patience:
+        type: integer
+        minimum: 0
+        description: >-
+          with monitor_every, stop after this many evaluations in a row without a lower val_total (0 - never stop
+          early; max_seconds stays the hard cap either way)
+  overrides:
+    # what a preset or a study variant may set: any model or schedule field, nothing else (no defaults here)
+    type: object
+    allOf: [{$ref: "#/$defs/model"}, {$ref: "#/$defs/schedule"}]
+    unevaluatedProperties: false
 properties:
   default_datasets:
     description: datasets `snakemake --cores 2` (no target) builds results/<d> for
@@ -198,112 +258,45 @@ properties:
     type: object
     default: {}
     additionalProperties:
-      type: object
-      additionalProperties: false
+      # the keys and their constraints: $defs/schedule and $defs/model; here what is required and the defaults
+      $ref: "#/$defs/overrides"
       required: [batch_size, n_steps, lr, n_samples]
       properties:
-        batch_size: {type: integer, minimum: 1, description: pairs per step}
-        n_steps: {type: integer, minimum: 1}
-        lr: {type: number, exclusiveMinimum: 0, description: Adam learning rate}
-        n_samples: {type: integer, minimum: 0, description: "vertices sampled per shape per step (0: every vertex)"}
-        checkpoint_every: {type: integer, minimum: 1, default: 100, description: steps between rolling checkpoints}
-        precision:
-          enum: [auto, float32, bf16]
-          default: float32
-          description: >-
-            bf16 runs the descriptor network under bfloat16 autocast; maps and losses stay float32;
-            auto - bf16 where the device computes it natively (CUDA; a CPU with AVX512-BF16 or AMX), else
-            float32 (emulated bf16 is many times slower than float32)
-        max_seconds:
-          type: [number, "null"]
-          exclusiveMinimum: 0
-          default: null
-          description: wall-clock budget of a training run (null - none)
-        grad_norm_every:
-          type: integer
-          minimum: 0
-          default: 50
-          description: steps between logged gradient norms of each weighted term (0 - never)
-        lr_schedule:
-          enum: [constant, cosine]
-          default: constant
-          description: >-
-            learning rate per step - constant, or cosine - a half cosine from lr down to lr * lr_min_fraction at
-            n_steps (the schedule follows n_steps also when max_seconds ends the run first); with a schedule
-            or a warm-up, logged as the training log's lr column
-        warmup_steps:
-          type: integer
-          minimum: 0
-          default: 0
-          description: linear warm-up of the learning rate from ~0 to lr over this many steps, before either schedule (0 - none)
-        lr_min_fraction:
-          type: number
-          minimum: 0
-          maximum: 1
-          default: 0.01
-          description: the cosine schedule's final learning rate as a fraction of lr
-        monitor_every:
-          type: integer
-          minimum: 0
-          default: 0
-          description: >-
-            every this many steps (and at n_steps), the unsupervised loss (no ground truth) on fixed pairs of the
-            dataset's validation shapes (split.val, at least two; up to 16 pairs, each with one fixed vertex sample),
-            logged as val_total; the written model is then the one with the lowest val_total, not the last
-            (0 - never; the last model)
-        patience:
-          type: integer
-          minimum: 0
-          default: 0
-          description: >-
-            with monitor_every, stop after this many evaluations in a row without a lower val_total (0 - never stop
-            early; max_seconds stays the hard cap either way)
-        n_blocks: {$ref: "#/$defs/model_fields/n_blocks"}
-        activation: {$ref: "#/$defs/model_fields/activation"}
-        k_eig: {$ref: "#/$defs/model_fields/k_eig"}
-        weights: {$ref: "#/$defs/model_fields/weights"}
-        enabled: {$ref: "#/$defs/model_fields/enabled"}
-        e4_fraction: {$ref: "#/$defs/model_fields/e4_fraction"}
-        e4_scale: {$ref: "#/$defs/model_fields/e4_scale"}
-        e4_normalise: {$ref: "#/$defs/model_fields/e4_normalise"}
-        e3_evals: {$ref: "#/$defs/model_fields/e3_evals"}
-        zero_init: {$ref: "#/$defs/model_fields/zero_init"}
-        backbone: {$ref: "#/$defs/model_fields/backbone"}
-        width: {$ref: "#/$defs/model_fields/width"}
-        out_dim: {$ref: "#/$defs/model_fields/out_dim"}
-        diffusion_k: {$ref: "#/$defs/model_fields/diffusion_k"}
-        dropout: {$ref: "#/$defs/model_fields/dropout"}
-        fmap_lambda: {$ref: "#/$defs/model_fields/fmap_lambda"}
-        fmap_mask: {$ref: "#/$defs/model_fields/fmap_mask"}
-        coupling_weight: {$ref: "#/$defs/model_fields/coupling_weight"}
-        coupling_tau: {$ref: "#/$defs/model_fields/coupling_tau"}
-        coupling_samples: {$ref: "#/$defs/model_fields/coupling_samples"}
+        checkpoint_every: {default: 100}
+        precision: {default: float32}
+        max_seconds: {default: null}
+        grad_norm_every: {default: 50}
+        lr_schedule: {default: constant}
+        warmup_steps: {default: 0}
+        lr_min_fraction: {default: 0.01}
+        monitor_every: {default: 0}
+        patience: {default: 0}
   model:
     description: the SURFMNet network and loss (the `paper` reading by default)
-    type: object
-    additionalProperties: false
+    $ref: "#/$defs/model"
+    unevaluatedProperties: false
     default: {}
     properties:
-      n_blocks: {$ref: "#/$defs/model_fields/n_blocks", default: 7}
-      activation: {$ref: "#/$defs/model_fields/activation", default: elu}
-      k_eig: {$ref: "#/$defs/model_fields/k_eig", default: 120}
-      weights: {$ref: "#/$defs/model_fields/weights", default: [1000.0, 1000.0, 1.0, 100000.0]}
-      enabled: {$ref: "#/$defs/model_fields/enabled", default: [true, true, true, true]}
-      e4_fraction: {$ref: "#/$defs/model_fields/e4_fraction", default: 0.2}
-      e4_scale: {$ref: "#/$defs/model_fields/e4_scale", default: full}
-      e4_normalise: {$ref: "#/$defs/model_fields/e4_normalise", default: false}
-      e3_evals: {$ref: "#/$defs/model_fields/e3_evals", default: raw}
-      zero_init: {$ref: "#/$defs/model_fields/zero_init", default: false}
-      backbone: {$ref: "#/$defs/model_fields/backbone", default: resmlp}
-      width: {$ref: "#/$defs/model_fields/width", default: 128}
-      out_dim: {$ref: "#/$defs/model_fields/out_dim", default: 128}
-      diffusion_k: {$ref: "#/$defs/model_fields/diffusion_k", default: 128}
-      dropout: {$ref: "#/$defs/model_fields/dropout", default: 0.0}
-      fmap_lambda: {$ref: "#/$defs/model_fields/fmap_lambda", default: 0.0}
-      fmap_mask: {$ref: "#/$defs/model_fields/fmap_mask", default: laplacian}
-      coupling_weight: {$ref: "#/$defs/model_fields/coupling_weight", default: 0.0}
-      coupling_tau: {$ref: "#/$defs/model_fields/coupling_tau", default: 0.07}
-      coupling_samples: {$ref: "#/$defs/model_fields/coupling_samples", default: 0}
+      n_blocks: {default: 7}
+      activation: {default: elu}
+      k_eig: {default: 120}
+      weights: {default: [1000.0, 1000.0, 1.0, 100000.0]}
+      enabled: {default: [true, true, true, true]}
+      e4_fraction: {default: 0.2}
+      e4_scale: {default: full}
+      e4_normalise: {default: false}
+      e3_evals: {default: raw}
+      zero_init: {default: false}
+      backbone: {default: resmlp}
+      width: {default: 128}
+      out_dim: {default: 128}
+      diffusion_k: {default: 128}
+      dropout: {default: 0.0}
+      fmap_lambda: {default: 0.0}
+      fmap_mask: {default: laplacian}
+      coupling_weight: {default: 0.0}
+      coupling_tau: {default: 0.07}
+      coupling_samples: {default: 0}
   diffusion:
     description: >
       the DiffusionNet methods (diffusion_sub, diffusion_all): SURFMNet's losses on DiffusionNet
@@ -318,27 +311,9 @@ properties:
         description: "input of the network (xyz: centred coordinates, randomly rotated in training)"
       preset: {type: string, default: diffusion_cpu, description: the schedule (a key of `presets`)}
       model:
-        type: object
-        additionalProperties: false
+        $ref: "#/$defs/model"
+        unevaluatedProperties: false
         default: {backbone: diffusion, n_blocks: 4}
-        properties:
-          n_blocks: {$ref: "#/$defs/model_fields/n_blocks"}
-          k_eig: {$ref: "#/$defs/model_fields/k_eig"}
-          weights: {$ref: "#/$defs/model_fields/weights"}
-          enabled: {$ref: "#/$defs/model_fields/enabled"}
-          e4_fraction: {$ref: "#/$defs/model_fields/e4_fraction"}
-          e4_normalise: {$ref: "#/$defs/model_fields/e4_normalise"}
-          e3_evals: {$ref: "#/$defs/model_fields/e3_evals"}
-          backbone: {$ref: "#/$defs/model_fields/backbone"}
-          width: {$ref: "#/$defs/model_fields/width"}
-          out_dim: {$ref: "#/$defs/model_fields/out_dim"}
-          diffusion_k: {$ref: "#/$defs/model_fields/diffusion_k"}
-          dropout: {$ref: "#/$defs/model_fields/dropout"}
-          fmap_lambda: {$ref: "#/$defs/model_fields/fmap_lambda"}
-          fmap_mask: {$ref: "#/$defs/model_fields/fmap_mask"}
-          coupling_weight: {$ref: "#/$defs/model_fields/coupling_weight"}
-          coupling_tau: {$ref: "#/$defs/model_fields/coupling_tau"}
-          coupling_samples: {$ref: "#/$defs/model_fields/coupling_samples"}
   evaluate:
     type: object
     additionalProperties: false
@@ -446,7 +421,7 @@ properties:
             description: name -> overrides of model and schedule fields (the preset is `studies.training.preset`)
             type: object
             default: {}
-            additionalProperties: {type: object}
+            additionalProperties: {$ref: "#/$defs/overrides"}
           preset: {type: [string, "null"], default: null, description: "base schedule (null: the dataset's)"}
       schedule:
         description: >-
@@ -461,7 +436,7 @@ properties:
             description: name -> overrides of model and schedule fields (the preset is `studies.schedule.preset`)
             type: object
             default: {}
-            additionalProperties: {type: object}
+            additionalProperties: {$ref: "#/$defs/overrides"}
           preset: {type: [string, "null"], default: null, description: "base schedule (null: the dataset's)"}
   datasets:
     type: object
