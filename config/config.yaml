@@ -141,6 +141,16 @@ studies:
       cosine_4000: {n_steps: 4000, lr_schedule: cosine, warmup_steps: 200}
       cosine_2000: {n_steps: 2000, lr_schedule: cosine, warmup_steps: 100}
       cosine_4000_500_samples: {n_steps: 4000, lr_schedule: cosine, warmup_steps: 200, n_samples: 500}
+  # results/studies/<d>/diffusion.md: DiffusionNet variants (over `diffusion.model` and `diffusion.preset`),
+  # each trained for n_steps steps, no wall-clock budget, and evaluated on every study pair
+  diffusion:
+    n_steps: 800
+    snapshot_every: 400
+    variants:
+      as_default: {}
+      dropout: {dropout: 0.5}                    # the reference DiffusionNet's p
+      resolvent: {fmap_mask: resolvent}          # ULRSSM's mask in the regularised solve
+      dropout_resolvent: {dropout: 0.5, fmap_mask: resolvent}
 
 datasets:
   synthetic:

@@ -263,11 +263,14 @@ def test_studies_run_on_synthetic_data(tmp_path):
     config["studies"]["schedule"] = {"preset": None, "snapshot_every": 5, "variants": {
         "as_preset": {}, "cosine_monitored": {"n_steps": 10, "lr_schedule": "cosine", "warmup_steps": 2,
                                               "monitor_every": 5}}}
+    config["studies"]["diffusion"] = {"n_steps": 4, "snapshot_every": 2, "variants": {
+        "as_default": {}, "dropout_resolvent": {"dropout": 0.5, "fmap_mask": "resolvent"}}}
     config["presets"]["smoke"]["n_steps"] = 15
     project = make_project(tmp_path, config)
     studies = project / "results" / "studies" / "synthetic"
     targets = [str(studies.relative_to(project) / t) for t in
-               ("ablation.md", "k_sensitivity.png", "correlation.png", "texture", "training.md", "schedule.md")]
+               ("ablation.md", "k_sensitivity.png", "correlation.png", "texture", "training.md", "schedule.md",
+                "diffusion.md")]
     snakemake(project, *targets)
     ablation = (studies / "ablation.md").read_text()
     assert ablation.count("\n| E") == 9 and "| E1+E2+E3+E4 |" in ablation and "0.044" in ablation
@@ -296,6 +299,18 @@ def test_studies_run_on_synthetic_data(tmp_path):
     assert steps == [5, 10, 15]
     log = (studies / "schedule" / "cosine_monitored" / "train.csv").read_text().splitlines()
     assert log[0].endswith("val_total") and log[5].split(",")[-1] != ""  # the validation loss at step 5
+    # the diffusion study: DiffusionNet variants at equal steps (the preset's budget does not apply)
+    diffusion = (studies / "diffusion.md").read_text()
+    assert "# Diffusion study: synthetic" in diffusion and "`diffusion_sub`, no refinement" in diffusion
+    assert "preset `smoke_diffusion`" in diffusion and "K = 20" in diffusion
+    rows = {r["variant"]: r for r in csv.DictReader(open(studies / "diffusion.csv"))}
+    assert set(rows) == {"as_default", "dropout_resolvent"} and {r["steps"] for r in rows.values()} == {"4"}
+    steps = [p["step"] for p in json.loads((studies / "diffusion" / "dropout_resolvent" / "curve.json").read_text())]
+    assert steps == [2, 4]
+    from surfmnet.methods.checkpoint import load_checkpoint
+
+    trained = load_checkpoint(studies / "diffusion" / "dropout_resolvent" / "model.pt")["model_config"]
+    assert (trained["backbone"], trained["dropout"], trained["fmap_mask"]) == ("diffusion", 0.5, "resolvent")
 
     # the captioned report of the studies (the command the README gives)
     snakemake(project, "--report", "report.html", *targets)

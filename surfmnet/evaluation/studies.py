@@ -283,8 +283,9 @@ def training_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, out_p
                     curves: Mapping[str, str | os.PathLike], overrides: Mapping[str, Mapping[str, Any]],
                     train_logs: Mapping[str, str | os.PathLike], dataset: str, schedule: str = "",
                     study: str = "training") -> list[dict[str, Any]]:
-    """The training study (every variant under one wall-clock budget) or the schedule study (each
-    variant's own steps): each variant's final error, its steps and time, and its curve.
+    """The training study (every variant under one wall-clock budget), the schedule study (each
+    variant's own steps) or the diffusion study (DiffusionNet variants at equal steps): each variant's
+    final error, its steps and time, and its curve.
 
     ``curves``: variant -> JSON of :func:`evaluate_snapshots`; ``overrides``: what each variant changes;
     ``train_logs``: variant -> training CSV (steps and seconds per step). The final model's step
@@ -309,11 +310,13 @@ def training_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, out_p
                                                 "minutes", "seconds_per_step", "overrides"])
         writer.writeheader()
         writer.writerows({k: r[k] for k in writer.fieldnames} for r in rows)
-    budget = ("under the same wall-clock budget" if study == "training"
-              else "for its own number of steps (early stopping may end it sooner and keep an earlier model)")
+    budget = {"training": "under the same wall-clock budget",
+              "diffusion": "for the same number of steps (no wall-clock budget)"}.get(
+        study, "for its own number of steps (early stopping may end it sooner and keep an earlier model)")
+    method = "diffusion_sub" if study == "diffusion" else "surfmnet_sub"
     lines = [f"# {study.capitalize()} study: {dataset}", "", f"Schedule: {schedule}." if schedule else "", "",
              f"Each variant trains {budget} on the train split without its validation shapes (no ground truth) "
-             "and is evaluated on the same validation pairs (`surfmnet_sub`, no refinement). Errors x 1e-3; "
+             f"and is evaluated on the same validation pairs (`{method}`, no refinement). Errors x 1e-3; "
              "minutes: the training's wall-clock time; model step: the step of the evaluated model.", "",
              "| rank | variant | mean | 95th | max | steps | model step | minutes | s / step | changes |",
              "|---|---|---|---|---|---|---|---|---|---|"]

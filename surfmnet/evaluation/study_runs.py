@@ -48,12 +48,14 @@ def evaluate_snapshots(out_json: str | os.PathLike, snapshot_dir: str | os.PathL
                        caches: Mapping[str, str | os.PathLike], geodesics: Mapping[str, str | os.PathLike],
                        pairs: Sequence[tuple[str, str]], work_dir: str | os.PathLike,
                        spec: EvaluationSpec | None = None, descriptor: str = "shot",
-                       device: str = "auto") -> list[dict[str, Any]]:
+                       device: str = "auto", operator_paths: Mapping[str, str | os.PathLike] | None = None,
+                       ) -> list[dict[str, Any]]:
     """Evaluate every snapshot of a training run, and its final model, on ``pairs``.
 
     Writes ``out_json``: one row per snapshot, ``{"step", "seconds", "mean", "p95", "max", "eval"}``
     (``eval``: its evaluation folder under ``work_dir``), the final model last. ``spec``: the
-    evaluation record of every snapshot (None: its defaults, the schema's).
+    evaluation record of every snapshot (None: its defaults, the schema's). ``operator_paths``: per
+    evaluated shape, its DiffusionNet operators (a run with the diffusion backbone).
     """
     from surfmnet.evaluation.evaluate import evaluate_method
     from surfmnet.methods.checkpoint import load_checkpoint
@@ -70,7 +72,8 @@ def evaluate_snapshots(out_json: str | os.PathLike, snapshot_dir: str | os.PathL
         step = int(state["step"])
         folder = work_dir / ("final" if ckpt == final else f"step_{step:06d}")
         evaluate_method("surfmnet_sub", ckpt, caches, geodesics, pairs, folder, spec, descriptor=descriptor,
-                        progress=False, device=device)
+                        progress=False, device=device,
+                        operator_paths=dict(operator_paths) if operator_paths is not None else None)
         stats = eval_stats(folder, default=_NO_STATS)
         rows.append({"step": step, "seconds": float((state.get("extra") or {}).get("seconds", float("nan"))),
                      **stats, "eval": str(folder)})

@@ -51,9 +51,14 @@ def code(script):
 def training_schedule(wildcards, study="training"):
     """The base schedule and budget of the training study (wall-clock) or the schedule study (steps), in words."""
     settings = config["studies"][study]
-    name = settings["preset"]
-    chosen = named_preset(config, name, f"studies.{study}.preset") if name else preset(wildcards)
-    sizes = k_sizes(wildcards, chosen)
+    if study == "diffusion":
+        chosen = named_preset(config, config["diffusion"]["preset"], "diffusion.preset")
+        sizes = {"model": k_sizes(wildcards, diffusion=True)["diffusion_fmap"]}
+        chosen = dict(chosen, n_steps=settings["n_steps"])
+    else:
+        name = settings["preset"]
+        chosen = named_preset(config, name, f"studies.{study}.preset") if name else preset(wildcards)
+        sizes = k_sizes(wildcards, chosen)
     if study == "training":
         budget, n_pairs = f"{settings['seconds']:g} s per variant", settings["n_pairs"]
     else:
@@ -188,8 +193,22 @@ def diffusion_run(wildcards):
 
 
 def variant_run(wildcards):
-    """A study variant's run record: the study's preset with the variant's overrides."""
-    return run_spec(wildcards, study_preset(wildcards), study_overrides(wildcards.study, wildcards.variant))
+    """A study variant's run record: the study's preset with the variant's overrides (the diffusion study:
+    over the DiffusionNet methods' fields)."""
+    return run_spec(
+        wildcards,
+        study_preset(wildcards),
+        study_overrides(wildcards.study, wildcards.variant),
+        diffusion=wildcards.study == "diffusion",
+    )
+
+
+def variant_operators(wildcards, shapes):
+    """DiffusionNet operator files of `shapes` of the wildcards' dataset when the study variant's backbone is
+    diffusion, else none."""
+    if variant_run(wildcards).get("backbone") != "diffusion":
+        return []
+    return operator_files(wildcards.dataset, shapes)
 
 
 def surfmnet_operators(wildcards):
@@ -308,6 +327,8 @@ def study_preset(wildcards):
     """The preset study variants train with: `studies.preset` (the training study:
     `studies.training.preset`), else the dataset's own."""
     study = getattr(wildcards, "study", None)
+    if study == "diffusion":
+        return named_preset(config, config["diffusion"]["preset"], "diffusion.preset")
     if study in ("training", "schedule"):
         name, key = config["studies"][study]["preset"], f"studies.{study}.preset"
     else:
@@ -380,6 +401,10 @@ def study_overrides(study, variant):
     if study == "schedule":
         # steps (not wall-clock) end every variant: a decaying learning rate needs its n_steps
         return dict(config["studies"]["schedule"]["variants"][variant])
+    if study == "diffusion":
+        # the same steps for every variant, whatever the load: no wall-clock budget
+        settings = config["studies"]["diffusion"]
+        return dict(settings["variants"][variant], n_steps=settings["n_steps"], max_seconds=None)
     if study == "correlation":
         return {}
     raise ValueError(f"unknown study {study!r}")
@@ -395,8 +420,8 @@ def study_snapshots(study, n_steps):
     if study == "training":
         training = config["studies"]["training"]
         return {"seconds": training["seconds"] / training["snapshots"]}
-    if study == "schedule":
-        return {"every": config["studies"]["schedule"]["snapshot_every"]}
+    if study in ("schedule", "diffusion"):
+        return {"every": config["studies"][study]["snapshot_every"]}
     return {}
 
 

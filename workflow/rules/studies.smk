@@ -4,14 +4,16 @@
 #   results/studies/<d>/correlation.png     unsupervised loss vs true error over training
 #   results/studies/<d>/training.md         loss conventions, initialisation and schedule under one budget
 #   results/studies/<d>/schedule.md         steps, learning-rate schedules, samples and early stopping (error vs time)
+#   results/studies/<d>/diffusion.md        DiffusionNet variants (dropout, the map solve's mask, ...) at equal steps
 #   results/studies/<d>/texture             texture-transfer pictures for a few test pairs
-# All train on the train split alone (not `val`) with `studies.preset` (else the dataset's preset) and the first
-# of `train.seeds`, and are evaluated on validation pairs (`split.val`), never on test pairs.
+# All train on the train split alone (not `val`) with `studies.preset` (else the dataset's preset; the diffusion
+# study: `diffusion.preset`) and the first of `train.seeds`, and are evaluated on validation pairs (`split.val`), never on test pairs.
 
 
 use rule train as train_variant with:
     input:
         caches=lambda w: cache_files(w.dataset, dataset_of(w).train),
+        operators=lambda w: variant_operators(w, dataset_of(w).train),
         monitor=lambda w: monitor_caches(w, variant_run(w)),
         monitor_operators=lambda w: monitor_operators(w, variant_run(w)),
     output:
@@ -23,7 +25,7 @@ use rule train as train_variant with:
     benchmark:
         "results/benchmarks/{dataset}/studies/{study}/{variant}/train.tsv"
     wildcard_constraints:
-        study="ablation|k_sensitivity|training|schedule|correlation",
+        study="ablation|k_sensitivity|training|schedule|correlation|diffusion",
     params:
         code=code("train"),
         run=lambda w: variant_run(w).as_dict(),
@@ -59,6 +61,7 @@ rule evaluate_snapshots:
         snapshots="results/studies/{dataset}/{study}/{variant}/snapshots",
         caches=lambda w: cache_files(w.dataset, study_shapes(dataset_of(w))),
         geodesics=lambda w: geodesic_files(w.dataset, study_evaluated(dataset_of(w))),
+        operators=lambda w: variant_operators(w, study_shapes(dataset_of(w))),
     output:
         curve="results/studies/{dataset}/{study}/{variant}/curve.json",
         evals=directory("results/studies/{dataset}/{study}/{variant}/snapshot_evals"),
@@ -67,7 +70,7 @@ rule evaluate_snapshots:
     benchmark:
         "results/benchmarks/{dataset}/studies/{study}/{variant}/evaluate_snapshots.tsv"
     wildcard_constraints:
-        study="ablation|training|schedule|correlation",
+        study="ablation|training|schedule|correlation|diffusion",
     conda:
         "../envs/surfmnet.yaml"
     threads: 2
@@ -79,7 +82,7 @@ rule evaluate_snapshots:
         evaluated=lambda w: study_evaluated(dataset_of(w)),
         pairs=study_variant_pairs,
         evaluation=lambda w: evaluation_spec(w, seed=STUDY_SEED),
-        descriptor=config["train"]["descriptor"],
+        descriptor=lambda w: variant_run(w).descriptor,
         device=config["train"]["device"],
     script:
         "../scripts/evaluate_snapshots.py"
@@ -163,31 +166,36 @@ rule training_study:
 
 
 rule schedule_study:
+    """The schedule study (the dataset's preset against other schedules) or the diffusion study (DiffusionNet
+    variants, each for `studies.diffusion.n_steps` steps): each variant's error on the validation pairs
+    against its training time."""
     input:
         curves=lambda w: [
-            f"results/studies/{w.dataset}/schedule/{v}/curve.json" for v in config["studies"]["schedule"]["variants"]
+            f"results/studies/{w.dataset}/{w.study}/{v}/curve.json" for v in config["studies"][w.study]["variants"]
         ],
         logs=lambda w: [
-            f"results/studies/{w.dataset}/schedule/{v}/train.csv" for v in config["studies"]["schedule"]["variants"]
+            f"results/studies/{w.dataset}/{w.study}/{v}/train.csv" for v in config["studies"][w.study]["variants"]
         ],
     output:
-        md="results/studies/{dataset}/schedule.md",
-        csv="results/studies/{dataset}/schedule.csv",
+        md="results/studies/{dataset}/{study}.md",
+        csv="results/studies/{dataset}/{study}.csv",
         png=report(
-            "results/studies/{dataset}/schedule.png",
+            "results/studies/{dataset}/{study}.png",
             caption="../report/schedule.rst",
             category="Studies",
             subcategory="{dataset}",
         ),
     log:
-        "logs/{dataset}/studies/schedule.log",
+        "logs/{dataset}/studies/{study}.log",
+    wildcard_constraints:
+        study="schedule|diffusion",
     conda:
         "../envs/surfmnet.yaml"
     params:
         code=code("study_report"),
-        names=list(config["studies"]["schedule"]["variants"]),
-        overrides=config["studies"]["schedule"]["variants"],
-        schedule=lambda w: training_schedule(w, "schedule"),
+        names=lambda w: list(config["studies"][w.study]["variants"]),
+        overrides=lambda w: config["studies"][w.study]["variants"],
+        schedule=lambda w: training_schedule(w, w.study),
     script:
         "../scripts/study_report.py"
 

@@ -438,6 +438,22 @@ properties:
             default: {}
             additionalProperties: {$ref: "#/$defs/overrides"}
           preset: {type: [string, "null"], default: null, description: "base schedule (null: the dataset's)"}
+      diffusion:
+        description: >-
+          the diffusion study (results/studies/<d>/diffusion.md) - variants of the DiffusionNet methods'
+          fields and schedule (`diffusion.model` over `model`, `diffusion.preset`), each trained for n_steps steps
+          with no wall-clock budget and evaluated on every study pair
+        type: object
+        additionalProperties: false
+        default: {}
+        properties:
+          n_steps: {type: integer, minimum: 1, default: 800, description: steps of every variant}
+          snapshot_every: {type: integer, minimum: 1, default: 400, description: steps between evaluated snapshots}
+          variants:
+            description: name -> overrides of model and schedule fields
+            type: object
+            default: {}
+            additionalProperties: {$ref: "#/$defs/overrides"}
   datasets:
     type: object
     default: {}
