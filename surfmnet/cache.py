@@ -100,6 +100,13 @@ def _decode_attr(value: Any) -> Any:
     return value
 
 
+def require_eigenpairs(path: str | os.PathLike, have: int, need: int) -> None:
+    """A named error when the cache ``path`` holds fewer eigenpairs (``have``) than a basis needs."""
+    if have < need:
+        raise InputError(path, f"cache holds {have} eigenfunctions but {need} are needed; "
+                         "raise `preprocess.k_eig` and re-run preprocessing")
+
+
 def read_cache(path: str | os.PathLike, names: Iterable[str] = CACHE_DATASETS, k: int | None = None,
                descriptor: str | None = None, descriptor_dim: int | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Read a per-shape cache and check it fits the model that will use it.
@@ -120,10 +127,7 @@ def read_cache(path: str | os.PathLike, names: Iterable[str] = CACHE_DATASETS, k
     if wants_xyz:
         data["xyz"] = centred_xyz(data["verts"], data["mass"]).astype(np.float32)
     if k is not None and "evecs" in data:
-        have = data["evecs"].shape[1]
-        if have < k:
-            raise InputError(path, f"cache holds {have} eigenfunctions but {k} are needed; "
-                             "raise `preprocess.k_eig` and re-run preprocessing")
+        require_eigenpairs(path, data["evecs"].shape[1], k)
         data["evecs"] = data["evecs"][:, :k]
         data["evals"] = data["evals"][:k]
     if descriptor is not None and descriptor_dim is not None:

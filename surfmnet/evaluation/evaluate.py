@@ -21,7 +21,7 @@ import torch
 from threadpoolctl import threadpool_limits
 
 from surfmnet.atomic import atomic_path
-from surfmnet.cache import read_cache, read_h5
+from surfmnet.cache import read_cache, read_h5, require_eigenpairs
 from surfmnet.errors import InputError
 from surfmnet.evaluation.metrics import geodesic_error, summarise_errors
 from surfmnet.fmap.convert import p2p_from_fmap
@@ -61,9 +61,7 @@ def load_test_shapes(cache_paths: dict[str, str | os.PathLike], k: int, descript
         # all stored eigenfunctions are kept: ZoomOut grows the basis beyond the model's k
         data, _ = read_cache(path, names=["mass", "evals", "evecs", descriptor], descriptor=descriptor,
                              descriptor_dim=in_dim)
-        if data["evecs"].shape[1] < max(k, diffusion_k):
-            raise InputError(path, f"cache holds {data['evecs'].shape[1]} eigenfunctions but {max(k, diffusion_k)} are needed; "
-                             "raise `preprocess.k_eig` and re-run preprocessing")
+        require_eigenpairs(path, data["evecs"].shape[1], max(k, diffusion_k))
         corres = None
         try:
             corres = read_h5(path, ["corres"])[0]["corres"].astype(np.int64)
