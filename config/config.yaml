@@ -150,7 +150,6 @@ studies:
       as_default: {}
       dropout: {dropout: 0.5}                    # the reference DiffusionNet's p
       resolvent: {fmap_mask: resolvent}          # ULRSSM's mask in the regularised solve
-      dropout_resolvent: {dropout: 0.5, fmap_mask: resolvent}
 
 datasets:
   synthetic:
