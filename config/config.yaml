@@ -148,8 +148,8 @@ studies:
     snapshot_every: 400
     variants:
       as_default: {}
+      cosine: {lr_schedule: cosine, warmup_steps: 50}   # the learning rate decayed to 1% by the last step
       dropout: {dropout: 0.5}                    # the reference DiffusionNet's p
-      resolvent: {fmap_mask: resolvent}          # ULRSSM's mask in the regularised solve
 
 datasets:
   synthetic:
