@@ -302,7 +302,7 @@ def test_studies_run_on_synthetic_data(tmp_path):
     # the diffusion study: DiffusionNet variants at equal steps (the preset's budget does not apply)
     diffusion = (studies / "diffusion.md").read_text()
     assert "# Diffusion study: synthetic" in diffusion and "`diffusion_sub`, no refinement" in diffusion
-    assert "preset `smoke_diffusion`" in diffusion and "K = 20" in diffusion
+    assert "preset `smoke_diffusion`" in diffusion and "K = 20, 4 steps), 4 steps per variant" in diffusion
     rows = {r["variant"]: r for r in csv.DictReader(open(studies / "diffusion.csv"))}
     assert set(rows) == {"as_default", "dropout_resolvent"} and {r["steps"] for r in rows.values()} == {"4"}
     steps = [p["step"] for p in json.loads((studies / "diffusion" / "dropout_resolvent" / "curve.json").read_text())]

@@ -62,7 +62,8 @@ def training_schedule(wildcards, study="training"):
     if study == "training":
         budget, n_pairs = f"{settings['seconds']:g} s per variant", settings["n_pairs"]
     else:
-        budget, n_pairs = "each variant's own steps", len(study_pairs(dataset_of(wildcards)))
+        budget = f"{settings['n_steps']} steps per variant" if study == "diffusion" else "each variant's own steps"
+        n_pairs = len(study_pairs(dataset_of(wildcards)))
     return (
         f"from preset `{chosen['name']}` ({chosen['batch_size']} pairs x {chosen['n_samples']} vertices, "
         f"K = {sizes['model']}, {chosen['n_steps']} steps), {budget}, {n_pairs} validation pairs"
