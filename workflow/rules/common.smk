@@ -51,14 +51,12 @@ def code(script):
 def training_schedule(wildcards, study="training"):
     """The base schedule and budget of the training study (wall-clock) or the schedule study (steps), in words."""
     settings = config["studies"][study]
+    chosen = study_preset(wildcards, study)
     if study == "diffusion":
-        chosen = named_preset(config, config["diffusion"]["preset"], "diffusion.preset")
-        sizes = {"model": k_sizes(wildcards, diffusion=True)["diffusion_fmap"]}
         chosen = dict(chosen, n_steps=settings["n_steps"])
+        k = k_sizes(wildcards, diffusion=True)["diffusion_fmap"]
     else:
-        name = settings["preset"]
-        chosen = named_preset(config, name, f"studies.{study}.preset") if name else preset(wildcards)
-        sizes = k_sizes(wildcards, chosen)
+        k = k_sizes(wildcards, chosen)["model"]
     if study == "training":
         budget, n_pairs = f"{settings['seconds']:g} s per variant", settings["n_pairs"]
     else:
@@ -66,7 +64,7 @@ def training_schedule(wildcards, study="training"):
         n_pairs = len(study_pairs(dataset_of(wildcards)))
     return (
         f"from preset `{chosen['name']}` ({chosen['batch_size']} pairs x {chosen['n_samples']} vertices, "
-        f"K = {sizes['model']}, {chosen['n_steps']} steps), {budget}, {n_pairs} validation pairs"
+        f"K = {k}, {chosen['n_steps']} steps), {budget}, {n_pairs} validation pairs"
     )
 
 
@@ -173,7 +171,7 @@ def run_spec(wildcards, chosen=None, overrides=None, diffusion=False):
     the first of `train.seeds`)."""
     if diffusion:
         model, descriptor = diffusion_fields(config), config["diffusion"]["descriptor"]
-        chosen = chosen or named_preset(config, config["diffusion"]["preset"], "diffusion.preset")
+        chosen = chosen or diffusion_preset()
     else:
         model, descriptor = config["model"], config["train"]["descriptor"]
         chosen = chosen or preset(wildcards)
@@ -324,12 +322,18 @@ def evaluate_params(seed=None):
     )
 
 
-def study_preset(wildcards):
-    """The preset study variants train with: `studies.preset` (the training study:
-    `studies.training.preset`), else the dataset's own."""
-    study = getattr(wildcards, "study", None)
+def diffusion_preset():
+    """The DiffusionNet methods' preset (`diffusion.preset`)."""
+    return named_preset(config, config["diffusion"]["preset"], "diffusion.preset")
+
+
+def study_preset(wildcards, study=None):
+    """The preset variants of `study` (default: the `study` wildcard) train with: `studies.preset` (the
+    training and schedule studies: their own `preset`; the diffusion study: `diffusion.preset`), else the
+    dataset's own."""
+    study = study or getattr(wildcards, "study", None)
     if study == "diffusion":
-        return named_preset(config, config["diffusion"]["preset"], "diffusion.preset")
+        return diffusion_preset()
     if study in ("training", "schedule"):
         name, key = config["studies"][study]["preset"], f"studies.{study}.preset"
     else:
