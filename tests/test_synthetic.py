@@ -12,6 +12,7 @@ from scipy.spatial import cKDTree
 
 from surfmnet.geometry.mesh import surface_area
 from surfmnet.geometry.remesh import is_closed_manifold
+from surfmnet.workflow import creature
 from surfmnet.workflow import synthetic as syn
 
 N_VERTS = 1000
@@ -32,41 +33,13 @@ def shape0():
     return syn.make_shape(0, n_vertices=N_VERTS, seed=0)
 
 
-@pytest.fixture(scope="module")
-def weights(template):
-    return syn.skinning_weights(template[0])
-
-
 def _edges(f):
     return np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
 
 
 # ---------------------------------------------------------------------------
-# marching tetrahedra and template
+# template
 # ---------------------------------------------------------------------------
-
-
-def test_marching_tetrahedra_sphere():
-    h = 0.1
-    ax = np.arange(-1.3, 1.3 + 1e-9, h)
-    g = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), axis=-1)
-    field = np.linalg.norm(g, axis=-1) - 1.0
-    v, f = syn.marching_tetrahedra(field, np.array([ax[0]] * 3), h)
-    m = trimesh.Trimesh(v, f, process=False)
-    assert is_closed_manifold(v, f) and m.euler_number == 2
-    assert m.volume > 0  # outward orientation
-    assert m.volume == pytest.approx(4 / 3 * np.pi, rel=0.03)
-    assert np.abs(np.linalg.norm(v, axis=1) - 1).max() < 0.02
-
-
-def test_marching_tetrahedra_random_field_closed():
-    # any generic field gives closed, consistently oriented surfaces (possibly several pieces)
-    rng = np.random.default_rng(0)
-    field = rng.normal(size=(10, 10, 10))
-    field[[0, -1]] = field[:, [0, -1]] = field[:, :, [0, -1]] = 1.0
-    v, f = syn.marching_tetrahedra(field, np.zeros(3), 1.0)
-    m = trimesh.Trimesh(v, f, process=False)
-    assert m.is_watertight and m.is_winding_consistent and m.volume > 0
 
 
 def test_template_topology(template):
@@ -119,63 +92,17 @@ def test_template_samples(template, samples):
 
 
 # ---------------------------------------------------------------------------
-# posing
+# pose draws
 # ---------------------------------------------------------------------------
-
-
-def test_skinning_weights(template, weights):
-    v, f = template
-    w = weights
-    assert w.shape == (len(v), len(syn.LIMBS))
-    assert w.min() >= 0 and w.max() <= 1
-    assert np.all((w > 0).sum(axis=1) <= 1)  # disjoint supports
-    assert np.all((w > 0.99).sum(axis=0) > 20)  # every limb has a rigid part
-    assert (w.max(axis=1) == 0).sum() > 0.3 * len(v)  # the body stays put
-    # continuity: across an edge the weight changes at most by slope * edge length
-    e = _edges(f)
-    jump = np.abs(w[e[:, 0]] - w[e[:, 1]]).max(axis=1)
-    length = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1)
-    ramp = 2.5 * np.array([limb.r_start for limb in syn.LIMBS]).min()
-    assert np.all(jump <= 1.875 / ramp * length + 1e-9)
-
-
-def test_pose_zero_is_identity(template, weights):
-    v, _ = template
-    assert np.allclose(syn.pose(v, np.zeros((len(syn.LIMBS), 2)), weights=weights), v)
-    assert np.allclose(syn.pose(v, np.zeros((len(syn.LIMBS), 2))), v)
-
-
-def test_pose_is_near_isometric(template, samples, weights):
-    v, f = template
-    e = _edges(f)
-    l0 = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1)
-    src = samples[:12]
-    d0 = np.stack([pp3d.MeshHeatMethodDistanceSolver(v, f).compute_distance(s)[samples] for s in src])
-    mask = d0 > 1e-9
-    for index in (0, 5):
-        ang = syn.sample_angles(index)
-        pv = syn.pose(v, ang, weights=weights)
-        assert not np.allclose(pv, v)
-        assert abs(surface_area(pv, f) / surface_area(v, f) - 1) < 0.01
-        l1 = np.linalg.norm(pv[e[:, 0]] - pv[e[:, 1]], axis=1)
-        assert np.mean(np.abs(l1 - l0) / l0) < 0.03
-        solver = pp3d.MeshHeatMethodDistanceSolver(pv, f)
-        d1 = np.stack([solver.compute_distance(s)[samples] for s in src])
-        assert np.mean(np.abs(d1 - d0)[mask] / d0[mask]) < 0.05
-        # the deformation is not rigid: extrinsic distances between samples change
-        x0, x1 = v[samples[:200]], pv[samples[:200]]
-        de0 = np.linalg.norm(x0[:, None] - x0[None], axis=2)
-        de1 = np.linalg.norm(x1[:, None] - x1[None], axis=2)
-        assert np.abs(de1 - de0).max() > 0.1
 
 
 def test_sample_angles(template):
     a = syn.sample_angles(3, seed=1)
-    assert a.shape == (len(syn.LIMBS), 2) and a.dtype == np.float64
+    assert a.shape == (len(creature.LIMBS), 2) and a.dtype == np.float64
     assert np.array_equal(a, syn.sample_angles(3, seed=1))
     assert not np.allclose(a, syn.sample_angles(4, seed=1))
     assert not np.allclose(a, syn.sample_angles(3, seed=2))
-    amp = np.array([limb.max_angle for limb in syn.LIMBS])[:, None]
+    amp = np.array([limb.max_angle for limb in creature.LIMBS])[:, None]
     assert np.all(np.abs(a) <= amp)
 
 
@@ -221,7 +148,7 @@ def test_make_shape_ground_truth(template, samples, shape0):
     # the carried index lands within one edge length of where the template sample went
     v, f, c = shape0
     tv, _ = template
-    posed = syn.pose(tv, syn.sample_angles(0, 0))
+    posed = creature.pose(tv, syn.sample_angles(0, 0))
     r, t = syn.random_rigid_motion(0, 0)
     posed = posed @ r.T + t
     dist = np.linalg.norm(v[c] - posed[samples], axis=1)

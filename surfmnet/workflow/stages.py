@@ -42,7 +42,8 @@ def prepare_mesh(mesh_path: str | os.PathLike, out_path: str | os.PathLike, *, d
     area = surface_area(verts, faces)
     info: dict[str, Any] = {"n_file_vertices": mesh.n_file_vertices}
     if remesh_target:
-        from surfmnet.geometry.remesh import carry_correspondence, remesh
+        from surfmnet.geometry.remesh import remesh
+        from surfmnet.geometry.transfer import carry_correspondence
 
         new_verts, new_faces = remesh(verts, faces, int(remesh_target), seed=seed, style=remesh_style)
         if corres is not None:
