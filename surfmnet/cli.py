@@ -16,6 +16,7 @@ import time
 import numpy as np
 
 from surfmnet.errors import InputError
+from surfmnet.specs import EvaluationSpec
 
 logger = logging.getLogger(__name__)
 
@@ -42,7 +43,7 @@ def _match_pair(args: argparse.Namespace) -> int:
     from surfmnet.methods.checkpoint import load_model
     from surfmnet.methods.devices import pick_device
     from surfmnet.methods.train_data import operators_from_arrays
-    from surfmnet.specs import EvaluationSpec, PreprocessSpec
+    from surfmnet.specs import PreprocessSpec
     from surfmnet.workflow.stages import preprocess_in_memory
 
     device = pick_device(args.device)
@@ -105,9 +106,9 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--model", required=True, help="trained checkpoint, e.g. results/models/<d>/seed0/surfmnet_all.pt")
     m.add_argument("-o", "--output", required=True, help="map file: one line per source vertex, 0-based target vertex")
     m.add_argument("--icp", type=int, default=0, metavar="N", help="refine with N iterations of spectral ICP")
-    m.add_argument("--icp-samples", type=int, default=1000, metavar="N",
-                   help="vertices each ICP iteration fits its map on (0: all; the workflow's default is 1000)")
-    m.add_argument("--precision", default="auto", choices=["auto", "float32", "bf16"],
+    m.add_argument("--icp-samples", type=int, default=EvaluationSpec.icp_samples or 0, metavar="N",
+                   help="vertices each ICP iteration fits its map on (0: all; default: the workflow's, %(default)s)")
+    m.add_argument("--precision", default=EvaluationSpec.precision, choices=["auto", "float32", "bf16"],
                    help="the feature network's precision (bf16: autocast; auto, the workflow's default: bf16 "
                         "where the CPU or GPU computes it natively, else float32)")
     m.add_argument("--laplacian", default="auto", choices=["cotan", "robust", "auto"],
