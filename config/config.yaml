@@ -80,6 +80,7 @@ evaluate:
   methods: [surfmnet_sub, surfmnet_sub_icp, surfmnet_all, surfmnet_all_icp]
   icp_iters: 10
   icp_samples: 1000        # target vertices each ICP iteration fits on (null: all, as pyFM)
+  icp_k: 60                # ICP's basis where the map's K is smaller (null: the map's K; docs/results.md, "ICP's basis")
   precision: auto          # the feature network at test time: auto | float32 | bf16 (autocast)
   zoomout: {k_final: 120, step: 5}   # ZoomOut (`<method>_zo`) from the model's K up to k_final
   fmap_basic_iters: 50               # L-BFGS iterations of Fmap Basic / Fmap Ours Opt

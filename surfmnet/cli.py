@@ -49,7 +49,8 @@ def _match_pair(args: argparse.Namespace) -> int:
     device = pick_device(args.device)
     model, state = load_model(args.model, device=device)
     # the workflow's evaluation settings (EvaluationSpec's defaults are the schema's), as asked
-    evaluation = EvaluationSpec(icp_iters=args.icp, icp_samples=args.icp_samples or None, precision=args.precision)
+    evaluation = EvaluationSpec(icp_iters=args.icp, icp_samples=args.icp_samples or None, icp_k=args.icp_k or None,
+                                precision=args.precision)
     set_inference_precision(model, evaluation.precision)
     extra = state.get("extra", {})
     pre = extra.get("preprocess", {})
@@ -106,6 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--model", required=True, help="trained checkpoint, e.g. results/models/<d>/seed0/surfmnet_all.pt")
     m.add_argument("-o", "--output", required=True, help="map file: one line per source vertex, 0-based target vertex")
     m.add_argument("--icp", type=int, default=0, metavar="N", help="refine with N iterations of spectral ICP")
+    m.add_argument("--icp-k", type=int, default=EvaluationSpec.icp_k or 0, metavar="K",
+                   help="basis ICP refines in where the model's K is smaller (0: the model's K; default: the "
+                        "workflow's, %(default)s)")
     m.add_argument("--icp-samples", type=int, default=EvaluationSpec.icp_samples or 0, metavar="N",
                    help="vertices each ICP iteration fits its map on (0: all; default: the workflow's, %(default)s)")
     m.add_argument("--precision", default=EvaluationSpec.precision, choices=["auto", "float32", "bf16"],

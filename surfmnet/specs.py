@@ -68,12 +68,14 @@ class EvaluationSpec:
 
     The defaults are the schema's (a test keeps them equal). ``fmap_k``: basis size of the methods
     that solve for the map (``fmap_basic``, ``fmap_ours_opt_*``); ``zoomout_k``: ZoomOut's final
-    size (None: every stored eigenfunction); ``seed``: ICP sampling, the E4 channels of the
+    size (None: every stored eigenfunction); ``icp_k``: ICP's basis size where it exceeds the map's K (None: the map's own K);
+    ``seed``: ICP sampling, the E4 channels of the
     optimisation and, with each pair's names, test-time adaptation.
     """
 
     icp_iters: int = 10
     icp_samples: int | None = 1000
+    icp_k: int | None = 60
     nn_precision: str = "float32"
     precision: str = "auto"
     zoomout_k: int | None = 120
@@ -93,6 +95,7 @@ class EvaluationSpec:
         """From a validated ``evaluate`` section; ``resolved``: fields the workflow resolves per
         dataset (``fmap_k``, ``zoomout_k``: basis sizes clamped to the stored eigenpairs; ``seed``)."""
         values = {"icp_iters": int(evaluate["icp_iters"]), "icp_samples": evaluate["icp_samples"],
+                  "icp_k": evaluate["icp_k"],
                   "nn_precision": str(evaluate["nn_precision"]), "precision": str(evaluate["precision"]),
                   "zoomout_k": evaluate["zoomout"]["k_final"], "zoomout_step": int(evaluate["zoomout"]["step"]),
                   "fmap_basic_iters": int(evaluate["fmap_basic_iters"]),

@@ -97,3 +97,40 @@ def test_the_diffusion_backbone_adapts_on_whole_shapes(dataset, tmp_path):
     _, zero = _evaluate("diffusion_sub_tta", tmp_path / "m.pt", dataset, pairs, tmp_path / "zero", tta_steps=0, **kw)
     timing, _ = _evaluate("diffusion_sub_tta", tmp_path / "m.pt", dataset, pairs, tmp_path / "tta", tta_steps=1, **kw)
     assert zero == plain and timing["tta"]["n_samples"] == 0
+
+
+def test_icp_in_a_larger_basis_reads_the_map_there_first(perm_pair):
+    """``icp_k`` above the map's K: the point map of the small C_21 is read as a functional map in icp_k
+    eigenfunctions (C_21 = Phi_1^+ Phi_2[p2p_12]) and ICP runs there, so an exact small map of a permuted
+    copy becomes the exact full one, diag(signs); at or below the map's K, icp_k changes nothing."""
+    import numpy as np
+
+    from surfmnet.evaluation.evaluate import EvalShape, refined_map
+    from surfmnet.fmap.convert import p2p_from_fmap
+    from surfmnet.fmap.refine import icp_refine
+
+    p = perm_pair
+    s1 = EvalShape("s1", p["evecs_1"], p["mass_1"], p["feats_1"], None)
+    s2 = EvalShape("s2", p["evecs_2"], p["mass_2"], p["feats_2"], None)
+    p2p_12_true = np.argsort(p["perm"])  # shape 2's vertex j is shape 1's perm[j]
+    k0, k = 8, p["evecs_1"].shape[1]
+    rng = np.random.default_rng(1)
+    C0 = np.diag(p["signs"][:k0]) + 0.35 * rng.standard_normal((k0, k0))  # C_21: a noisy small map
+    small = EvaluationSpec(icp_samples=None, icp_k=None)  # ICP at the map's K
+    C_small, p2p_small = refined_map(C0, s1, s2, "icp", small)
+    np.testing.assert_allclose(C_small, icp_refine(C0, s2.evecs, s1.evecs, n_iters=small.icp_iters))
+    for same in (k0, k0 - 2):  # icp_k at or below the map's K: as without it
+        C_same, p2p_same = refined_map(C0, s1, s2, "icp", EvaluationSpec(icp_samples=None, icp_k=same))
+        np.testing.assert_array_equal(C_same, C_small)
+        np.testing.assert_array_equal(p2p_same, p2p_small)
+    # no iterations: the lifted map itself, against a least-squares solve written out here
+    C_lift, _ = refined_map(C0, s1, s2, "icp", EvaluationSpec(icp_samples=None, icp_k=k, icp_iters=0))
+    p2p_0 = p2p_from_fmap(C0, s2.evecs, s1.evecs)
+    expected = np.linalg.lstsq(s1.evecs[:, :k], s2.evecs[p2p_0, :k], rcond=None)[0]
+    assert C_lift.shape == (k, k)
+    np.testing.assert_allclose(C_lift, expected, atol=1e-8)
+    # an exact small map of the permuted copy: the full-size map comes out exact
+    C_full, p2p_full = refined_map(np.diag(p["signs"][:k0]), s1, s2, "icp",
+                                   EvaluationSpec(icp_samples=None, icp_k=k))
+    np.testing.assert_array_equal(p2p_full, p2p_12_true)
+    np.testing.assert_allclose(C_full, np.diag(p["signs"]), atol=1e-6)

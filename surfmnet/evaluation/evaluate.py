@@ -24,7 +24,7 @@ from surfmnet.atomic import atomic_path
 from surfmnet.cache import read_cache, read_h5, require_eigenpairs
 from surfmnet.errors import InputError
 from surfmnet.evaluation.metrics import geodesic_error, summarise_errors
-from surfmnet.fmap.convert import p2p_from_fmap
+from surfmnet.fmap.convert import fmap_from_p2p, p2p_from_fmap
 from surfmnet.fmap.layer import project, solve_fmap
 from surfmnet.fmap.refine import icp_refine, zoomout
 from surfmnet.methods.checkpoint import load_model
@@ -166,12 +166,18 @@ def refined_map(C_21: np.ndarray, s1: EvalShape, s2: EvalShape, refine: str | No
     """A functional map refined as a method's suffix asks, and the point map read from it.
 
     ``C_21`` (K, K) maps functions on ``s2`` to ``s1``; ``refine``: None, ``icp`` (``spec.icp_iters``
-    iterations on ``spec.icp_samples`` vertices) or ``zo`` (ZoomOut up to ``spec.zoomout_k``).
+    iterations on ``spec.icp_samples`` vertices, in a basis of ``spec.icp_k`` where that exceeds K: the
+    map's point map is first read as a functional map of that size) or ``zo`` (ZoomOut up to
+    ``spec.zoomout_k``).
     Returns the refined C_21 and p2p_12 (V_1,), each source vertex's target vertex, from nearest
     neighbours in ``spec.nn_precision``. The workflow's evaluation and ``surfmnet match`` call it.
     """
     dtype = nn_dtype(spec)
     if refine == "icp":
+        k_icp = min(spec.icp_k or C_21.shape[0], s1.evecs.shape[1], s2.evecs.shape[1])
+        if k_icp > C_21.shape[0]:  # lifted: the map's point map read in the larger basis
+            C_21 = fmap_from_p2p(p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=dtype), s2.evecs[:, :k_icp],
+                                 s1.evecs[:, :k_icp])
         C_21 = icp_refine(C_21, s2.evecs, s1.evecs, n_iters=spec.icp_iters, dtype=dtype,
                           n_samples=spec.icp_samples, seed=spec.seed)
     elif refine == "zo":

@@ -330,6 +330,13 @@ properties:
         description: >-
           vertices of the target each ICP iteration fits its map on (null - every vertex, pyFM's
           algorithm); the final point map always covers every vertex
+      icp_k:
+        type: [integer, "null"]
+        minimum: 1
+        default: 60
+        description: >-
+          basis size ICP refines in (`_icp`) where it exceeds the map's own K - the map's point map is read as
+          a functional map of this size first (null - the map's K); at most the stored eigenpairs
       precision:
         enum: [auto, float32, bf16]
         default: auto
