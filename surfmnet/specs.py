@@ -68,9 +68,9 @@ class EvaluationSpec:
 
     The defaults are the schema's (a test keeps them equal). ``fmap_k``: basis size of the methods
     that solve for the map (``fmap_basic``, ``fmap_ours_opt_*``); ``zoomout_k``: ZoomOut's final
-    size (None: every stored eigenfunction); ``icp_k``: ICP's basis size where it exceeds the map's K (None: the map's own K);
-    ``seed``: ICP sampling, the E4 channels of the
-    optimisation and, with each pair's names, test-time adaptation.
+    size (None: every stored eigenfunction); ``icp_k``: ICP's basis size where it exceeds the map's K
+    (None: the map's own K); ``seed``: ICP sampling, the E4 channels of the optimisation and, with each
+    pair's names, test-time adaptation.
     """
 
     icp_iters: int = 10
