@@ -49,6 +49,51 @@ def sphere():
     return np.asarray(s.vertices, dtype=np.float64), np.asarray(s.faces, dtype=np.int64)
 
 
+@pytest.fixture(scope="session")
+def fine_sphere() -> tuple[np.ndarray, np.ndarray]:
+    """Unit icosphere, 5 subdivisions (10242 vertices)."""
+    import trimesh
+
+    s = trimesh.creation.icosphere(subdivisions=5)
+    return np.asarray(s.vertices, dtype=np.float64), np.asarray(s.faces, dtype=np.int64)
+
+
+@pytest.fixture(scope="session")
+def fine_sphere_remeshed(fine_sphere):
+    """`fine_sphere` remeshed isotropically to about 1500 vertices."""
+    from surfmnet.geometry.remesh import remesh
+
+    return remesh(*fine_sphere, target_vertices=1500)
+
+
+@pytest.fixture(scope="session")
+def faust_remeshed_here():
+    """FAUST tr_reg_000 (shared data; skips without it) and its pymeshlab remeshing to 5000 vertices."""
+    import trimesh
+
+    from surfmnet.geometry.remesh import remesh
+
+    m = trimesh.load(shared_path("FAUST", "off", "tr_reg_000.off"), process=False)
+    v, f = np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)
+    return v, f, remesh(v, f, target_vertices=5000)
+
+
+@pytest.fixture(scope="session")
+def creature_template():
+    """The synthetic creature's template mesh (vertices, faces)."""
+    from surfmnet.workflow.synthetic import make_template
+
+    return make_template()
+
+
+@pytest.fixture(scope="session")
+def creature_samples():
+    """The template's farthest-point samples (the ground-truth points of every synthetic shape)."""
+    from surfmnet.workflow.synthetic import template_samples
+
+    return template_samples()
+
+
 def write_off(path: Path, verts: np.ndarray, faces: np.ndarray) -> Path:
     with open(path, "w") as fh:
         fh.write(f"OFF\n{len(verts)} {len(faces)} 0\n")

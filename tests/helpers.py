@@ -81,3 +81,13 @@ def quick_config(**kw) -> TrainConfig:
     base = dict(batch_size=2, n_steps=40, lr=1e-3, n_samples=300, checkpoint_every=10, seed=0, preset="test")
     base.update(kw)
     return TrainConfig(**base)
+
+
+def max_edge_length(v: np.ndarray, f: np.ndarray) -> float:
+    """Longest edge of a triangle mesh."""
+    return float(np.linalg.norm(v[f] - v[np.roll(f, 1, axis=1)], axis=2).max())
+
+
+def unique_edges(f: np.ndarray) -> np.ndarray:
+    """(E, 2) sorted vertex pairs of the undirected edges of faces f."""
+    return np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import trimesh
@@ -14,34 +12,6 @@ from surfmnet.geometry.remesh import (
     remesh,
     target_edge_length,
 )
-
-FAUST_OFF = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "FAUST" / "off" / "tr_reg_000.off"
-if not FAUST_OFF.exists():  # the checkout may live elsewhere than next to shared/
-    FAUST_OFF = Path("/work/shared/data/FAUST/off/tr_reg_000.off")
-
-
-def _max_edge(v: np.ndarray, f: np.ndarray) -> float:
-    return float(np.linalg.norm(v[f] - v[np.roll(f, 1, axis=1)], axis=2).max())
-
-
-@pytest.fixture(scope="module")
-def sphere() -> tuple[np.ndarray, np.ndarray]:
-    s = trimesh.creation.icosphere(subdivisions=5)  # 10242 vertices
-    return np.asarray(s.vertices, dtype=np.float64), np.asarray(s.faces, dtype=np.int64)
-
-
-@pytest.fixture(scope="module")
-def sphere_remeshed(sphere):
-    return remesh(*sphere, target_vertices=1500)
-
-
-@pytest.fixture(scope="module")
-def faust():
-    if not FAUST_OFF.exists():
-        pytest.skip("shared FAUST data absent")
-    m = trimesh.load(FAUST_OFF, process=False)
-    v, f = np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)
-    return v, f, remesh(v, f, target_vertices=5000)
 
 
 def _check_remesh_output(v0, f0, v, f, target):
@@ -62,45 +32,45 @@ def test_target_edge_length_equilateral():
     assert target_edge_length(area, 1000) == pytest.approx(0.1)
 
 
-def test_remesh_sphere(sphere, sphere_remeshed):
-    _check_remesh_output(*sphere, *sphere_remeshed, target=1500)
+def test_remesh_sphere(fine_sphere, fine_sphere_remeshed):
+    _check_remesh_output(*fine_sphere, *fine_sphere_remeshed, target=1500)
 
 
 @pytest.mark.parametrize("target", [300, 4000])
-def test_remesh_sphere_other_targets(sphere, target):
+def test_remesh_sphere_other_targets(fine_sphere, target):
     # coarser and finer than the input spacing
     small = trimesh.creation.icosphere(subdivisions=4)
     v0, f0 = np.asarray(small.vertices), np.asarray(small.faces)
     _check_remesh_output(v0, f0, *remesh(v0, f0, target), target=target)
 
 
-def test_remesh_deterministic(sphere, sphere_remeshed):
-    v, f = remesh(*sphere, target_vertices=1500, seed=123)
-    assert np.array_equal(v, sphere_remeshed[0]) and np.array_equal(f, sphere_remeshed[1])
+def test_remesh_deterministic(fine_sphere, fine_sphere_remeshed):
+    v, f = remesh(*fine_sphere, target_vertices=1500, seed=123)
+    assert np.array_equal(v, fine_sphere_remeshed[0]) and np.array_equal(f, fine_sphere_remeshed[1])
 
 
-def test_remesh_changes_connectivity(sphere, sphere_remeshed):
-    v, _ = sphere_remeshed
-    assert len(v) != len(sphere[0])
-    # vertices are reprojected onto the input surface (unit sphere)
+def test_remesh_changes_connectivity(fine_sphere, fine_sphere_remeshed):
+    v, _ = fine_sphere_remeshed
+    assert len(v) != len(fine_sphere[0])
+    # vertices are reprojected onto the input surface (unit fine_sphere)
     assert np.abs(np.linalg.norm(v, axis=1) - 1.0).max() < 2e-3
 
 
-def test_remesh_rejects_bad_input(sphere):
+def test_remesh_rejects_bad_input(fine_sphere):
     with pytest.raises(ValueError):
-        remesh(sphere[0][:, :2], sphere[1], 100)
+        remesh(fine_sphere[0][:, :2], fine_sphere[1], 100)
     with pytest.raises(ValueError):
-        remesh(*sphere, target_vertices=0)
+        remesh(*fine_sphere, target_vertices=0)
 
 
 @pytest.mark.shared
-def test_remesh_faust(faust):
-    v0, f0, (v, f) = faust
+def test_remesh_faust(faust_remeshed_here):
+    v0, f0, (v, f) = faust_remeshed_here
     _check_remesh_output(v0, f0, v, f, target=5000)
 
 
-def test_is_closed_manifold_detects_defects(sphere):
-    v, f = sphere
+def test_is_closed_manifold_detects_defects(fine_sphere):
+    v, f = fine_sphere
     assert is_closed_manifold(v, f)
     assert not is_closed_manifold(v, f[1:])  # hole
     flipped = f.copy()
@@ -146,6 +116,6 @@ def test_anisotropic_remesh_elongates_triangles_along_the_principal_axis(capsule
     assert ratios["anisotropic"] > 1.5 * ratios["isotropic"], ratios
 
 
-def test_unknown_remesh_style_is_rejected(sphere):
+def test_unknown_remesh_style_is_rejected(fine_sphere):
     with pytest.raises(ValueError, match="style"):
-        remesh(*sphere, target_vertices=500, style="wobbly")
+        remesh(*fine_sphere, target_vertices=500, style="wobbly")

@@ -19,22 +19,8 @@ N_VERTS = 1000
 
 
 @pytest.fixture(scope="module")
-def template():
-    return syn.make_template()
-
-
-@pytest.fixture(scope="module")
-def samples():
-    return syn.template_samples()
-
-
-@pytest.fixture(scope="module")
 def shape0():
     return syn.make_shape(0, n_vertices=N_VERTS, seed=0)
-
-
-def _edges(f):
-    return np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
 
 
 # ---------------------------------------------------------------------------
@@ -42,8 +28,8 @@ def _edges(f):
 # ---------------------------------------------------------------------------
 
 
-def test_template_topology(template):
-    v, f = template
+def test_template_topology(creature_template):
+    v, f = creature_template
     assert v.dtype == np.float64 and f.dtype == np.int64
     assert 2500 <= len(v) <= 3500
     m = trimesh.Trimesh(v, f, process=False)
@@ -53,15 +39,15 @@ def test_template_topology(template):
     assert m.volume > 0
 
 
-def test_template_cached_copies(template):
+def test_template_cached_copies(creature_template):
     v, f = syn.make_template()
     v[0] += 1.0  # callers get copies: mutating must not corrupt the cache
-    assert np.array_equal(syn.make_template()[0], template[0])
+    assert np.array_equal(syn.make_template()[0], creature_template[0])
 
 
-def test_template_laplacian_spectrum_simple(template):
+def test_template_laplacian_spectrum_simple(creature_template):
     # intrinsic symmetries show up as repeated eigenvalues of the Laplace-Beltrami operator
-    v, f = template
+    v, f = creature_template
     lap, mass = robust_laplacian.mesh_laplacian(v, f)
     ev = np.sort(sla.eigsh(lap, k=16, M=mass, sigma=-1e-8, which="LM")[0])
     assert abs(ev[0]) < 1e-8 and ev[1] > 1e-3  # one component
@@ -69,10 +55,10 @@ def test_template_laplacian_spectrum_simple(template):
     assert gaps.min() > 0.01, gaps
 
 
-def test_template_has_no_mirror_symmetry(template):
+def test_template_has_no_mirror_symmetry(creature_template):
     # every reflection through the centroid maps a good part of the surface far from itself;
     # a symmetric body (ellipsoid) scores ~0.01 on this measure
-    v, f = template
+    v, f = creature_template
     c = v.mean(axis=0)
     x = v - c
     tree = cKDTree(v)
@@ -84,11 +70,11 @@ def test_template_has_no_mirror_symmetry(template):
     assert min(scores) / np.sqrt(surface_area(v, f)) > 0.04
 
 
-def test_template_samples(template, samples):
-    assert samples.dtype == np.int64 and samples.shape == (syn.N_SAMPLES,)
-    assert len(np.unique(samples)) == len(samples)
-    assert samples.min() >= 0 and samples.max() < len(template[0])
-    assert np.array_equal(samples, syn.template_samples())
+def test_template_samples(creature_template, creature_samples):
+    assert creature_samples.dtype == np.int64 and creature_samples.shape == (syn.N_SAMPLES,)
+    assert len(np.unique(creature_samples)) == len(creature_samples)
+    assert creature_samples.min() >= 0 and creature_samples.max() < len(creature_template[0])
+    assert np.array_equal(creature_samples, syn.template_samples())
 
 
 # ---------------------------------------------------------------------------
@@ -96,7 +82,7 @@ def test_template_samples(template, samples):
 # ---------------------------------------------------------------------------
 
 
-def test_sample_angles(template):
+def test_sample_angles(creature_template):
     a = syn.sample_angles(3, seed=1)
     assert a.shape == (len(creature.LIMBS), 2) and a.dtype == np.float64
     assert np.array_equal(a, syn.sample_angles(3, seed=1))
@@ -144,14 +130,14 @@ def test_make_shape_differs_by_index_and_seed(shape0):
         assert np.abs(da - db).max() > 0.1
 
 
-def test_make_shape_ground_truth(template, samples, shape0):
+def test_make_shape_ground_truth(creature_template, creature_samples, shape0):
     # the carried index lands within one edge length of where the template sample went
     v, f, c = shape0
-    tv, _ = template
+    tv, _ = creature_template
     posed = creature.pose(tv, syn.sample_angles(0, 0))
     r, t = syn.random_rigid_motion(0, 0)
     posed = posed @ r.T + t
-    dist = np.linalg.norm(v[c] - posed[samples], axis=1)
+    dist = np.linalg.norm(v[c] - posed[creature_samples], axis=1)
     max_edge = np.linalg.norm(v[f] - v[np.roll(f, 1, axis=1)], axis=2).max()
     assert dist.max() <= max_edge
     assert dist.mean() < 0.5 * max_edge

@@ -5,33 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
-from conftest import shared_path
+from helpers import max_edge_length
 
-from surfmnet.geometry.remesh import remesh
 from surfmnet.geometry.transfer import carry_correspondence, closest_surface_points, transfer_vertex_values
-
-
-def _max_edge(v: np.ndarray, f: np.ndarray) -> float:
-    return float(np.linalg.norm(v[f] - v[np.roll(f, 1, axis=1)], axis=2).max())
-
-
-@pytest.fixture(scope="module")
-def sphere() -> tuple[np.ndarray, np.ndarray]:
-    s = trimesh.creation.icosphere(subdivisions=5)  # 10242 vertices
-    return np.asarray(s.vertices, dtype=np.float64), np.asarray(s.faces, dtype=np.int64)
-
-
-@pytest.fixture(scope="module")
-def sphere_remeshed(sphere):
-    return remesh(*sphere, target_vertices=1500)
-
-
-@pytest.fixture(scope="module")
-def faust():
-    m = trimesh.load(shared_path("FAUST", "off", "tr_reg_000.off"), process=False)
-    v, f = np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)
-    return v, f, remesh(v, f, target_vertices=5000)
-
 
 # ---------------------------------------------------------------------------
 # carry_correspondence
@@ -44,34 +20,34 @@ def _check_carried(v0, f0, v, f):
     assert new.dtype == np.int64 and new.shape == corres.shape
     assert new.min() >= 0 and new.max() < len(v)
     dist = np.linalg.norm(v[new] - v0[corres], axis=1)
-    assert dist.max() <= _max_edge(v, f)
+    assert dist.max() <= max_edge_length(v, f)
     return new
 
 
-def test_carry_correspondence_sphere(sphere, sphere_remeshed):
-    v0, f0 = sphere
-    v, f = sphere_remeshed
+def test_carry_correspondence_sphere(fine_sphere, fine_sphere_remeshed):
+    v0, f0 = fine_sphere
+    v, f = fine_sphere_remeshed
     new = _check_carried(v0, f0, v, f)
-    # on a sphere there are no nearby sheets, so the local search equals the global nearest vertex
+    # on a fine_sphere there are no nearby sheets, so the local search equals the global nearest vertex
     from scipy.spatial import cKDTree
 
     assert np.array_equal(new, cKDTree(v).query(v0[np.arange(0, len(v0), 3)])[1])
 
 
 @pytest.mark.shared
-def test_carry_correspondence_faust(faust):
-    _check_carried(*faust[:2], *faust[2])
+def test_carry_correspondence_faust(faust_remeshed_here):
+    _check_carried(*faust_remeshed_here[:2], *faust_remeshed_here[2])
 
 
-def test_carry_correspondence_identity(sphere):
-    v, f = sphere
+def test_carry_correspondence_identity(fine_sphere):
+    v, f = fine_sphere
     corres = np.random.default_rng(0).integers(0, len(v), size=500)
     assert np.array_equal(carry_correspondence(v, f, corres, v, f), corres)
 
 
-def test_carry_correspondence_permutation(sphere):
+def test_carry_correspondence_permutation(fine_sphere):
     # a pure relabelling of the vertices must be undone exactly
-    v, f = sphere
+    v, f = fine_sphere
     perm = np.random.default_rng(1).permutation(len(v))  # new vertex k = old vertex perm[k]
     inv = np.argsort(perm)
     corres = np.arange(0, len(v), 7)
@@ -97,8 +73,8 @@ def test_carry_correspondence_avoids_nearby_sheet():
     assert np.all(v[new, 2] > 0)
 
 
-def test_carry_correspondence_range_check(sphere):
-    v, f = sphere
+def test_carry_correspondence_range_check(fine_sphere):
+    v, f = fine_sphere
     with pytest.raises(ValueError):
         carry_correspondence(v, f, np.array([len(v)]), v, f)
 

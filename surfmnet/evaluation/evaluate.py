@@ -162,13 +162,13 @@ def nn_dtype(spec: EvaluationSpec) -> type:
 
 
 def refined_map(C_21: np.ndarray, s1: EvalShape, s2: EvalShape, refine: str | None,
-                spec: EvaluationSpec) -> tuple[np.ndarray, np.ndarray]:
+                spec: EvaluationSpec, p2p_12: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """A functional map refined as a method's suffix asks, and the point map read from it.
 
     ``C_21`` (K, K) maps functions on ``s2`` to ``s1``; ``refine``: None, ``icp`` (``spec.icp_iters``
     iterations on ``spec.icp_samples`` vertices, in a basis of ``spec.icp_k`` where that exceeds K: the
     map's point map is first read as a functional map of that size) or ``zo`` (ZoomOut up to
-    ``spec.zoomout_k``).
+    ``spec.zoomout_k``). ``p2p_12``: C_21's own point map where the caller has it (saves reading it again).
     Returns the refined C_21 and p2p_12 (V_1,), each source vertex's target vertex, from nearest
     neighbours in ``spec.nn_precision``. The workflow's evaluation and ``surfmnet match`` call it.
     """
@@ -176,8 +176,9 @@ def refined_map(C_21: np.ndarray, s1: EvalShape, s2: EvalShape, refine: str | No
     if refine == "icp":
         k_icp = min(spec.icp_k or C_21.shape[0], s1.evecs.shape[1], s2.evecs.shape[1])
         if k_icp > C_21.shape[0]:  # lifted: the map's point map read in the larger basis
-            C_21 = fmap_from_p2p(p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=dtype), s2.evecs[:, :k_icp],
-                                 s1.evecs[:, :k_icp])
+            if p2p_12 is None:
+                p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=dtype)
+            C_21 = fmap_from_p2p(p2p_12, s2.evecs[:, :k_icp], s1.evecs[:, :k_icp])
         C_21 = icp_refine(C_21, s2.evecs, s1.evecs, n_iters=spec.icp_iters, dtype=dtype,
                           n_samples=spec.icp_samples, seed=spec.seed)
     elif refine == "zo":
@@ -307,7 +308,7 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
         post_seconds = 0.0
         if parsed["refine"] is not None:
             t = time.perf_counter()
-            C_21, p2p_12 = refined_map(C_21, s1, s2, parsed["refine"], spec)
+            C_21, p2p_12 = refined_map(C_21, s1, s2, parsed["refine"], spec, p2p_12)
             post_seconds = time.perf_counter() - t
         write_map(out_dir / "maps" / f"{src}__{tgt}.txt", p2p_12)
         row: dict[str, Any] = {"source": src, "target": tgt, "seconds_tta": tta_seconds, "seconds_test": test_seconds,
