@@ -11,6 +11,7 @@ from surfmnet.evaluation.studies import (
     correlation_report,
     k_sensitivity_report,
     rank_agreement,
+    training_report,
 )
 from surfmnet.workflow.study_specs import ABLATION_VARIANTS, describe_schedule
 
@@ -139,3 +140,27 @@ def test_remeshing_report_compares_the_pairs_both_datasets_hold(tmp_path):
     with pytest.raises(ValueError, match="no test pair in common"):
         remeshing_report(tmp_path / "r2.md", tmp_path / "r2.csv", {"m": reference},
                          {"v": {"m": _pairs_eval(tmp_path, "other", {("x", "y"): 0.1})}}, "d")
+
+
+def test_training_report_ranks_variants_by_their_final_model_and_reads_steps_from_the_log(tmp_path):
+    # variant b ends best although its first snapshot is the worst; a was stopped early at step 200
+    curves = {"a": _curve(tmp_path, "a", [(100, 0.05), (200, 0.04)]),
+              "b": _curve(tmp_path, "b", [(100, 0.09), (300, 0.03)])}
+    logs = {}
+    for name, (steps, seconds) in {"a": (400, 80.0), "b": (300, 30.0)}.items():
+        logs[name] = tmp_path / f"{name}.csv"
+        logs[name].write_text("step,seconds,total\n" + "".join(f"{k},{seconds * k / steps},1.0\n"
+                                                                 for k in range(100, steps + 1, 100)))
+    out_md, out_csv, out_png = tmp_path / "t.md", tmp_path / "t.csv", tmp_path / "t.png"
+    rows = training_report(out_md, out_csv, out_png, curves, {"b": {"lr": 0.003}}, logs, "toy",
+                           schedule="`study` preset", study="schedule")
+    by = {r["variant"]: r for r in rows}
+    assert by["b"]["rank"] == 1 and by["a"]["rank"] == 2
+    assert by["a"]["steps"] == 400 and by["a"]["model_step"] == 200  # the kept checkpoint, not the last step
+    assert by["a"]["seconds_per_step"] == pytest.approx(0.2) and by["b"]["minutes"] == pytest.approx(0.5)
+    table = out_md.read_text()
+    assert table.index("`b`") < table.index("`a`") and "| 30.0 |" in table and '{"lr": 0.003}' in table
+    assert "Schedule: `study` preset." in table and "for its own number of steps" in table
+    with open(out_csv) as fh:
+        assert [r["variant"] for r in csv.DictReader(fh)] == ["a", "b"]
+    assert out_png.stat().st_size > 0

@@ -39,6 +39,18 @@ def _subplots(*args, **kwargs):
     return fig, fig.subplots(*args, **kwargs)
 
 
+def _finish_plot(fig, ax, out_png: str | os.PathLike, schedule: str, *, legend_size: float, legend_loc: str,
+                 grid_axis: str = "both", schedule_y: float = 0.99, schedule_size: float = 6.5) -> None:
+    """A study plot's common ending: the schedule caption (if any), legend, grid, and the file."""
+    if schedule:
+        ax.text(0.01, schedule_y, schedule.replace("`", ""), transform=ax.transAxes, va="top",
+                fontsize=schedule_size)
+    ax.legend(fontsize=legend_size, loc=legend_loc)
+    ax.grid(axis=grid_axis, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out_png)
+
+
 def rank_agreement(ours: Sequence[float], paper: Sequence[float]) -> float | None:
     """Spearman rank correlation of two error lists (None with fewer than 3 finite pairs)."""
     from scipy.stats import spearmanr
@@ -130,12 +142,8 @@ def _ablation_plot(out_png: str | os.PathLike, rows: Sequence[Mapping[str, Any]]
     if rho is not None:
         title += f" (rank correlation with the paper {rho:.2f})"
     ax.set_title(title, fontsize=10)
-    if schedule:
-        ax.text(0.01, 0.97, schedule.replace("`", ""), transform=ax.transAxes, va="top", fontsize=7)
-    ax.legend(fontsize=8, loc="upper right")
-    ax.grid(axis="y", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out_png)
+    _finish_plot(fig, ax, out_png, schedule, legend_size=8, legend_loc="upper right", grid_axis="y",
+                 schedule_y=0.97, schedule_size=7)
 
 
 def k_sensitivity_report(out_png: str | os.PathLike, out_csv: str | os.PathLike,
@@ -162,12 +170,7 @@ def k_sensitivity_report(out_png: str | os.PathLike, out_csv: str | os.PathLike,
     ax.set_xlabel("number of eigenfunctions K")
     ax.set_ylabel("geodesic error")
     ax.set_title(f"{dataset}: sensitivity to K (surfmnet_sub)", fontsize=10)
-    if schedule:
-        ax.text(0.01, 0.99, schedule.replace("`", ""), transform=ax.transAxes, va="top", fontsize=6.5)
-    ax.legend(fontsize=8, loc="center right")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out_png)
+    _finish_plot(fig, ax, out_png, schedule, legend_size=8, legend_loc="center right")
     return rows
 
 
@@ -333,12 +336,7 @@ def training_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, out_p
     ax.set_xlabel("training time (minutes, wall clock)")
     ax.set_ylabel("mean geodesic error")
     ax.set_title(f"{dataset}: error against training time", fontsize=10)
-    if schedule:
-        ax.text(0.01, 0.99, schedule.replace("`", ""), transform=ax.transAxes, va="top", fontsize=6.5)
-    ax.legend(fontsize=6.5, loc="upper right")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out_png)
+    _finish_plot(fig, ax, out_png, schedule, legend_size=6.5, legend_loc="upper right")
     return rows
 
 
