@@ -9,6 +9,7 @@ import torch
 import trimesh
 
 from surfmnet.fmap.layer import subsample_vertices
+from surfmnet.geometry.mesh import half_edges
 from surfmnet.methods.surfmnet import SURFMNet
 from surfmnet.methods.train_config import TrainConfig
 
@@ -90,4 +91,4 @@ def max_edge_length(v: np.ndarray, f: np.ndarray) -> float:
 
 def unique_edges(f: np.ndarray) -> np.ndarray:
     """(E, 2) sorted vertex pairs of the undirected edges of faces f."""
-    return np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
+    return np.unique(np.sort(half_edges(f), axis=1), axis=0)

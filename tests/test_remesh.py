@@ -52,7 +52,7 @@ def test_remesh_deterministic(fine_sphere, fine_sphere_remeshed):
 def test_remesh_changes_connectivity(fine_sphere, fine_sphere_remeshed):
     v, _ = fine_sphere_remeshed
     assert len(v) != len(fine_sphere[0])
-    # vertices are reprojected onto the input surface (unit fine_sphere)
+    # vertices are reprojected onto the input surface (unit sphere)
     assert np.abs(np.linalg.norm(v, axis=1) - 1.0).max() < 2e-3
 
 

@@ -8,6 +8,7 @@ import pytest
 import robust_laplacian
 import scipy.sparse.linalg as sla
 import trimesh
+from helpers import max_edge_length
 from scipy.spatial import cKDTree
 
 from surfmnet.geometry.mesh import surface_area
@@ -138,7 +139,7 @@ def test_make_shape_ground_truth(creature_template, creature_samples, shape0):
     r, t = syn.random_rigid_motion(0, 0)
     posed = posed @ r.T + t
     dist = np.linalg.norm(v[c] - posed[creature_samples], axis=1)
-    max_edge = np.linalg.norm(v[f] - v[np.roll(f, 1, axis=1)], axis=2).max()
+    max_edge = max_edge_length(v, f)
     assert dist.max() <= max_edge
     assert dist.mean() < 0.5 * max_edge
 

@@ -28,7 +28,7 @@ def test_carry_correspondence_sphere(fine_sphere, fine_sphere_remeshed):
     v0, f0 = fine_sphere
     v, f = fine_sphere_remeshed
     new = _check_carried(v0, f0, v, f)
-    # on a fine_sphere there are no nearby sheets, so the local search equals the global nearest vertex
+    # on a sphere there are no nearby sheets, so the local search equals the global nearest vertex
     from scipy.spatial import cKDTree
 
     assert np.array_equal(new, cKDTree(v).query(v0[np.arange(0, len(v0), 3)])[1])
