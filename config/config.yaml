@@ -47,10 +47,9 @@ presets:
   # cpu_paper: the cpu schedule with the paper's reading of the loss (the `model` section); the base of
   # the training study's variants
   cpu_paper: {batch_size: 4, n_steps: 1000, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 100}
-  # diffusion_cpu: the DiffusionNet methods' schedule (whole shapes, one pair per step, n_steps or
-  # max_seconds of wall-clock, whichever comes first; docs/results.md,
-  # "DiffusionNet backbone")
-  diffusion_cpu: {batch_size: 1, n_steps: 1800, max_seconds: 1140, lr: 1.0e-3, n_samples: 0, checkpoint_every: 100}
+  # diffusion_cpu: the DiffusionNet methods' schedule (whole shapes, one pair per step; step-bound, so a
+  # seed gives the same model on any machine; docs/results.md, "DiffusionNet backbone")
+  diffusion_cpu: {batch_size: 1, n_steps: 1800, lr: 1.0e-3, n_samples: 0, checkpoint_every: 100}
   # study: the cpu preset's loss and network on a short schedule, for the ablation / K / correlation studies
   study: {<<: *cpu, n_steps: 1500, checkpoint_every: 250}
   quick: {batch_size: 4, n_steps: 250, lr: 1.0e-3, n_samples: 600, k_eig: 30, checkpoint_every: 50}

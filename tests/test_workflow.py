@@ -499,6 +499,14 @@ def test_presets_study_variants_and_diffusion_model_share_the_field_schemas():
             validate(config, schema)
 
 
+def test_shipped_presets_are_step_bound():
+    """No shipped preset ends on wall-clock time, so a seed trains the same model on a fast or a loaded machine
+    (the training study's `seconds` budget is a study of time, set apart from the presets)."""
+    config = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+    capped = {name: p["max_seconds"] for name, p in config["presets"].items() if p.get("max_seconds") is not None}
+    assert capped == {}
+
+
 def test_report_of_methods_without_training_needs_only_the_test_shapes(tmp_path):
     config = small_config()
     config["evaluate"]["methods"] = ["fmap_basic"]
