@@ -12,7 +12,7 @@ default_datasets: [synthetic]
 data_dir: data
 
 preprocess:
-  laplacian: cotan          # cotan | robust (intrinsic Delaunay, for non-manifold input)
+  laplacian: auto           # auto (cotan, or robust where a mesh is non-manifold) | cotan | robust (intrinsic Delaunay)
   k_eig: 150                # eigenpairs stored per shape (the K-sensitivity study goes to 150)
   shot:
     radius: 0.05            # support radius, as a fraction of sqrt(area) (shapes are normalised to unit area)

@@ -23,7 +23,7 @@ class PreprocessSpec:
     """
 
     k: int = 150
-    laplacian: str = "cotan"
+    laplacian: str = "auto"
     shot_radius: float = 0.05
     shot_bins: int = 11
     wks_energies: int = 100

@@ -160,8 +160,8 @@ def dataset(tmp_path_factory):
         write_shape(root / "data", name, verts, faces, corres)
         mesh_h5, spec_h5, cache_h5 = (root / f"{name}.{kind}.h5" for kind in ("mesh", "spectral", "cache"))
         prepare_mesh(root / "data" / "off" / f"{name}.off", mesh_h5, dataset="synthetic", shape=name,
-                     ground_truth="vts", gt_path=root / "data" / "corres" / f"{name}.vts")
-        compute_spectral(mesh_h5, spec_h5, k=40)
+                     ground_truth="vts", gt_path=root / "data" / "corres" / f"{name}.vts", laplacian="cotan")
+        compute_spectral(mesh_h5, spec_h5, k=40, laplacian="cotan")
         build_cache(mesh_h5, spec_h5, cache_h5, PreprocessSpec(shot_radius=0.15))  # ~600 vertices per unit area
         caches[name] = cache_h5
         if name in TEST:

@@ -247,3 +247,36 @@ def test_hybrid_reads_short_great_circles_better_than_heat():
     err = {m: np.abs(geodesic_distances(verts, faces, sources=sources, method=m, radius=0.3)[short] / truth[short] - 1).mean()
            for m in ("heat", "hybrid")}
     assert err["hybrid"] < 0.5 * err["heat"], err
+
+
+def test_hybrid_on_a_non_manifold_mesh_keeps_exact_distances_away_from_the_bad_edge():
+    """A fin on one edge (three faces on it) would corrupt MMP's memory: the exact patches leave out that
+    edge's faces, so elsewhere the distances are the clean mesh's exact ones, and near it the heat ones."""
+    pytest.importorskip("pygeodesic")
+    from helpers import with_fin
+
+    verts, faces = bumpy_sphere()
+    fin_verts, fin_faces = with_fin(verts, faces)
+    a = int(faces[0, 0])
+    exact_a = geodesic_distances(verts, faces, sources=[a], method="exact")[0]
+    sources, radius = [a, *np.argsort(exact_a)[-2:].tolist()], 0.5  # on the bad edge, and far from it
+    exact = geodesic_distances(verts, faces, sources=sources, method="exact")
+    heat = geodesic_distances(fin_verts, fin_faces, sources=sources, method="heat")[:, :len(verts)]
+    hybrid = geodesic_distances(fin_verts, fin_faces, sources=sources, method="hybrid", radius=radius)
+    assert np.all(np.isfinite(hybrid))
+    hybrid = hybrid[:, :len(verts)]
+    near = exact < 0.5 * radius
+    np.testing.assert_allclose(hybrid[1:][near[1:]], exact[1:][near[1:]], rtol=1e-9, atol=1e-12)
+    assert not np.allclose(heat[1:][near[1:]], exact[1:][near[1:]], rtol=1e-3)
+    assert np.all(np.isclose(hybrid, exact, rtol=1e-9, atol=1e-12) | (hybrid == heat))
+
+
+@pytest.mark.parametrize("method", ["exact", "fmm"])
+def test_manifold_only_methods_name_the_file_and_the_bad_edge(method):
+    from helpers import with_fin
+
+    from surfmnet.errors import InputError
+
+    verts, faces = with_fin(*bumpy_sphere())
+    with pytest.raises(InputError, match=r"finned\.off: non-manifold \(1 edge.*'hybrid' or 'heat'"):
+        geodesic_distances(verts, faces, sources=[0], method=method, source="finned.off")

@@ -18,8 +18,8 @@ def test_faust_r_pair_end_to_end(tmp_path):
     for name in ("tr_reg_080", "tr_reg_085"):
         mesh, spec, cache = (tmp_path / f"{name}.{k}.h5" for k in ("mesh", "spec", "cache"))
         prepare_mesh(root / "off" / f"{name}.off", mesh, dataset="faust_remeshed", shape=name, ground_truth="vts",
-                     gt_path=root / "corres" / f"{name}.vts")
-        compute_spectral(mesh, spec, k=30)
+                     gt_path=root / "corres" / f"{name}.vts", laplacian="cotan")
+        compute_spectral(mesh, spec, k=30, laplacian="cotan")
         build_cache(mesh, spec, cache, PreprocessSpec())
         shapes[name] = read_h5(cache)[0]
     compute_geodesics(tmp_path / "tr_reg_080.mesh.h5", tmp_path / "geod.h5", method="hybrid", subdivisions=0, radius=0.1)

@@ -106,7 +106,7 @@ def test_workflow_preprocesses_a_non_manifold_mesh_with_auto_and_refuses_it_with
     verts, faces, _ = make_shape(0, n_vertices=400, seed=0)
     path = write_off(tmp_path / "finned.off", *with_fin(verts, faces))
     with pytest.raises(InputError, match="finned.off.*non-manifold"):
-        prepare_mesh(path, tmp_path / "cotan.mesh.h5", dataset="d", shape="finned")
+        prepare_mesh(path, tmp_path / "cotan.mesh.h5", dataset="d", shape="finned", laplacian="cotan")
     with caplog.at_level("WARNING"):
         prepare_mesh(path, tmp_path / "auto.mesh.h5", dataset="d", shape="finned", laplacian="auto")
         compute_spectral(tmp_path / "auto.mesh.h5", tmp_path / "auto.spectral.h5", k=20, laplacian="auto")

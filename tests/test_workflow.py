@@ -205,6 +205,27 @@ def test_bad_mesh_fails_its_job_with_a_named_error_and_no_output(tmp_path):
     assert not (project / "results" / "mesh" / "broken" / "bad.h5").exists()
 
 
+def test_a_non_manifold_mesh_is_preprocessed_by_default_with_a_warning_naming_it(tmp_path):
+    """`preprocess.laplacian: auto` (the default): a mesh with an edge of three faces gets the robust Laplacian
+    and its hybrid geodesics, where `cotan` would refuse it."""
+    from conftest import write_off
+    from helpers import with_fin
+
+    from surfmnet.cache import read_h5
+    from surfmnet.workflow.synthetic import make_shape
+
+    project = make_project(tmp_path)
+    (project / "data" / "finned" / "off").mkdir(parents=True)
+    verts, faces, _ = make_shape(0, n_vertices=400, seed=0)
+    write_off(project / "data" / "finned" / "off" / "fin.off", *with_fin(verts, faces))
+    snakemake(project, "results/cache/finned/fin.h5", "results/geodesics/finned/fin.h5")
+    log = (project / "logs" / "finned" / "spectral" / "fin.log").read_text()
+    assert "fin.off: non-manifold" in log and "robust Laplacian" in log
+    assert read_h5(project / "results" / "spectral" / "finned" / "fin.h5", [])[1]["params"]["laplacian_used"] == "robust"
+    dist = read_h5(project / "results" / "geodesics" / "finned" / "fin.h5", ["dist"])[0]["dist"]
+    assert dist.shape == (len(verts) + 1,) * 2 and np.all(np.isfinite(dist))
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", ["SIGKILL", "SIGINT"])
 def test_interrupted_run_resumes_without_redoing_finished_jobs(tmp_path, sig):

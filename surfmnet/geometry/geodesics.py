@@ -12,6 +12,9 @@ from collections.abc import Callable, Iterable
 
 import numpy as np
 
+from surfmnet.errors import InputError
+from surfmnet.geometry.mesh import nonmanifold_edges
+
 logger = logging.getLogger(__name__)
 
 #: heat / fmm (potpourri3d), exact (MMP, the optional pygeodesic package), dijkstra (shortest paths
@@ -25,6 +28,10 @@ GEODESIC_METHODS = ("heat", "fmm", "exact", "dijkstra", "hybrid")
 #: parallel half-copies of the old ones and give no shorter edge paths between original vertices
 #: (docs/design/geometry_geodesics.md).
 SUBDIVIDED_METHODS = ("heat", "fmm", "hybrid")
+
+#: methods whose solvers need every edge to have at most two faces (MMP corrupts memory, fast marching
+#: refuses); ``hybrid`` leaves the faces of non-manifold edges out of its exact patches instead
+MANIFOLD_ONLY_METHODS = ("exact", "fmm")
 
 PYGEODESIC_MISSING = ("geodesics methods 'exact' and 'hybrid' need the optional package pygeodesic "
                       "(pip install 'pygeodesic>=0.1.11,<0.2', or pip install -e '.[dev]')")
@@ -156,6 +163,16 @@ def patch_exact(verts: np.ndarray, faces: np.ndarray, source: int, inside: np.nd
     return patch_verts[keep], dist[keep]
 
 
+def faces_off_nonmanifold_edges(faces: np.ndarray) -> np.ndarray:
+    """Mask of the faces none of whose edges is shared by more than two faces. -> (F,) bool"""
+    bad = nonmanifold_edges(faces)
+    if not len(bad):
+        return np.ones(len(faces), dtype=bool)
+    edges = np.sort(np.stack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], axis=1), axis=2)  # (F, 3, 2)
+    key = edges[..., 0] * (int(faces.max()) + 1) + edges[..., 1]
+    return ~np.isin(key, bad[:, 0] * (int(faces.max()) + 1) + bad[:, 1]).any(axis=1)
+
+
 def hybrid_function(verts: np.ndarray, faces: np.ndarray, radius: float = 0.1,
                     subdivisions: int = 0) -> Callable[[int], np.ndarray]:
     """Per-source distances, exact within about ``radius`` of the source, heat beyond.
@@ -164,16 +181,20 @@ def hybrid_function(verts: np.ndarray, faces: np.ndarray, radius: float = 0.1,
     within ``1.2 * radius`` of the source (a margin for its short-range under-reading) form a patch
     on which exact MMP distances replace the heat ones wherever :func:`patch_exact` proves them
     global. Map errors are mostly short, where the heat method reads lowest; far from the source
-    the heat method's relative error is small (docs/design/geometry_geodesics.md).
+    the heat method's relative error is small (docs/design/geometry_geodesics.md). On a mesh with
+    non-manifold edges the patches leave out the faces of those edges (MMP needs a manifold patch);
+    the proof still holds, those faces' edges becoming patch boundary, and near them the heat
+    distances stay.
     """
     verts = np.ascontiguousarray(verts, dtype=np.float64)
     faces = np.ascontiguousarray(faces, dtype=np.int64)
     far = distance_function(verts, faces, "heat", subdivisions)
     _exact_algorithm(verts[:3], np.array([[0, 1, 2]]))  # a missing pygeodesic fails here, not per source
+    manifold_faces = faces[faces_off_nonmanifold_edges(faces)]
 
     def hybrid(i: int) -> np.ndarray:
         dist = far(int(i))
-        near, exact = patch_exact(verts, faces, int(i), dist < 1.2 * radius)
+        near, exact = patch_exact(verts, manifold_faces, int(i), dist < 1.2 * radius)
         dist[near] = exact
         return dist
 
@@ -181,7 +202,7 @@ def hybrid_function(verts: np.ndarray, faces: np.ndarray, radius: float = 0.1,
 
 
 def distance_function(verts: np.ndarray, faces: np.ndarray, method: str = "heat",
-                      subdivisions: int = 0, radius: float = 0.1) -> Callable[[int], np.ndarray]:
+                      subdivisions: int = 0, radius: float = 0.1, source: str = "<mesh>") -> Callable[[int], np.ndarray]:
     """A reusable per-source geodesic distance function (one factorisation / set-up, many sources).
 
     Parameters
@@ -194,11 +215,17 @@ def distance_function(verts: np.ndarray, faces: np.ndarray, method: str = "heat"
         original vertices'.
     radius : hybrid only: the exact neighbourhood of each source, in the mesh's units
         (:func:`hybrid_function`)
+    source : the mesh's file, named in errors
 
     Returns
     -------
     fn : callable, ``fn(i)`` -> (V,) float64, distances from vertex ``i`` to every original vertex
         (unsymmetrised, unclipped)
+
+    Raises
+    ------
+    InputError
+        ``exact`` or ``fmm`` on a mesh with non-manifold edges (:data:`MANIFOLD_ONLY_METHODS`)
     """
     if method not in GEODESIC_METHODS:
         raise ValueError(f"unknown geodesic method {method!r}; use one of {GEODESIC_METHODS}")
@@ -210,6 +237,12 @@ def distance_function(verts: np.ndarray, faces: np.ndarray, method: str = "heat"
                   "dijkstra": "it adds no shorter edge paths between the original vertices"}[method]
         raise ValueError(f"geodesics method {method!r} takes no subdivisions (midpoint subdivision: {reason}); "
                          f"use subdivisions 0 or one of {SUBDIVIDED_METHODS}")
+    if method in MANIFOLD_ONLY_METHODS:
+        bad = nonmanifold_edges(np.asarray(faces, dtype=np.int64))
+        if len(bad):
+            raise InputError(source, f"non-manifold ({len(bad)} edge(s) shared by more than two faces, first: "
+                             f"vertices {bad[0].tolist()}): geodesics method {method!r} needs a manifold mesh; "
+                             "use 'hybrid' or 'heat'")
     if method == "hybrid":
         return hybrid_function(verts, faces, radius=radius, subdivisions=subdivisions)
     n = len(verts)
@@ -228,6 +261,7 @@ def geodesic_distances(
     progress: bool = False,
     subdivisions: int = 0,
     radius: float = 0.1,
+    source: str = "<mesh>",
 ) -> np.ndarray:
     """Geodesic distances from each source vertex to every vertex.
 
@@ -240,6 +274,7 @@ def geodesic_distances(
     subdivisions : int >= 0, rounds of midpoint subdivision the solver works on (see
         :func:`distance_function`); the result is restricted to the original vertices
     radius : the hybrid method's exact neighbourhood (:func:`hybrid_function`)
+    source : the mesh's file, named in errors
 
     Returns
     -------
@@ -249,7 +284,7 @@ def geodesic_distances(
     n = len(verts)
     all_sources = sources is None
     src = np.arange(n) if all_sources else np.asarray(list(sources), dtype=np.int64)
-    fn = distance_function(verts, faces, method, subdivisions, radius)
+    fn = distance_function(verts, faces, method, subdivisions, radius, source)
     out = np.empty((len(src), n), dtype=np.float64)
     iterator = src
     if progress:

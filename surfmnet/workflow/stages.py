@@ -23,7 +23,7 @@ logger = logging.getLogger(__name__)
 
 def prepare_mesh(mesh_path: str | os.PathLike, out_path: str | os.PathLike, *, dataset: str, shape: str,
                  ground_truth: str = "none", gt_path: str | os.PathLike | None = None,
-                 remesh_target: int | None = None, laplacian: str = "cotan", seed: int = 0,
+                 remesh_target: int | None = None, laplacian: str, seed: int = 0,
                  remesh_style: str = "isotropic") -> dict[str, Any]:
     """Load, validate, optionally remesh, and normalise one shape; carry its ground truth.
 
@@ -112,7 +112,7 @@ def descriptor_arrays(verts: np.ndarray, faces: np.ndarray, evals: np.ndarray, e
 
 
 def compute_spectral(mesh_h5: str | os.PathLike, out_path: str | os.PathLike, *, k: int,
-                     laplacian: str = "cotan") -> dict[str, Any]:
+                     laplacian: str) -> dict[str, Any]:
     """Laplace–Beltrami operator and its first ``k`` eigenpairs, computed in float64.
 
     ``laplacian: auto`` records the Laplacian the mesh got as ``laplacian_used``."""
@@ -185,7 +185,8 @@ def compute_geodesics(mesh_h5: str | os.PathLike, out_path: str | os.PathLike, *
     t0 = time.perf_counter()
     data, attrs = read_h5(mesh_h5, ["verts", "faces"])
     dist = geodesic_distances(data["verts"], data["faces"].astype(np.int64), method=method, progress=True,
-                              subdivisions=int(subdivisions), radius=float(radius))
+                              subdivisions=int(subdivisions), radius=float(radius),
+                              source=attrs.get("source_file", str(mesh_h5)))
     write_h5(out_path, {"dist": dist}, {"format_version": FORMAT_VERSION, "shape": attrs.get("shape"),
                                         "params": {"method": method, "subdivisions": int(subdivisions),
                                                    **({"radius": float(radius)} if method == "hybrid" else {})}})

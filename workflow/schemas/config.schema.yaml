@@ -212,7 +212,7 @@ properties:
     $ref: "#/$defs/preprocess"
     default: {}
     properties:
-      laplacian: {default: cotan}
+      laplacian: {default: auto}
       k_eig: {default: 150}
       shot:
         default: {}
