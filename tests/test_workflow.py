@@ -417,13 +417,18 @@ def test_cross_dataset_setting_trains_on_the_other_dataset(tmp_path):
 
 
 def planned_resources(proc_stdout: str) -> dict[str, dict[str, str]]:
-    """The resources of the first planned job of each rule, from a dry run's output."""
+    """The resources of the first planned job of each rule, from a dry run's output, with its
+    ``threads`` (a dry run prints them only above one)."""
     out, rule = {}, None
     for line in proc_stdout.splitlines():
         if line.startswith(("rule ", "localrule ")):
             rule = line.split()[1].rstrip(":")
+            threads = "1"
+        elif line.strip().startswith("threads:") and rule and rule not in out:
+            threads = line.split(":", 1)[1].strip()
         elif line.strip().startswith("resources:") and rule and rule not in out:
             out[rule] = dict(item.strip().split("=", 1) for item in line.split(":", 1)[1].split(",") if "=" in item)
+            out[rule]["threads"] = threads
     return out
 
 
@@ -437,12 +442,14 @@ def test_documented_cluster_command_applies_the_cluster_profile(tmp_path):
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     cluster = planned_resources(proc.stdout)
     assert cluster["train"]["mem_mb"] == "16000" and cluster["train"]["runtime"] == "240"
-    assert cluster["train"]["gpu"] == "1"
+    assert cluster["train"]["gpu"] == "1" and cluster["train"]["threads"] == "4"
     assert cluster["evaluate"]["mem_mb"] == "8000" and cluster["geodesics"]["mem_mb"] == "4000"
     # the per-shape preprocessing of up to 50 shapes is one cluster job: here all 5 shapes
     assert proc.stdout.count("Group job preprocess") == 1
     local = planned_resources(snakemake(project, "-n", "results/synthetic").stdout)
     assert local["train"]["mem_mb"] == "4000" and "gpu" not in local["train"]
+    # locally one thread per training, so that two trainings share two cores side by side
+    assert local["train"]["threads"] == "1" and local["evaluate"]["threads"] == "2"
 
 
 def test_config_defaults_come_from_the_schema_and_mistakes_name_the_key(tmp_path):

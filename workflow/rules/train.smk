@@ -20,7 +20,9 @@ rule train:
         "results/benchmarks/{dataset}/train/seed{seed}/surfmnet_{setting}.tsv"
     conda:
         "../envs/surfmnet.yaml"
-    threads: 2
+    # one thread: two trainings (sub and all, seeds, study variants) share the cores side by side
+    # (config/README.md, "Threads, precision and the scheduler"); a profile or --set-threads overrides it
+    threads: 1
     resources:
         mem_mb=4000,
     params:
