@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterable
 import numpy as np
 
 from surfmnet.errors import InputError
-from surfmnet.geometry.mesh import nonmanifold_edges
+from surfmnet.geometry.mesh import half_edges, nonmanifold_edges
 
 logger = logging.getLogger(__name__)
 
@@ -165,12 +165,9 @@ def patch_exact(verts: np.ndarray, faces: np.ndarray, source: int, inside: np.nd
 
 def faces_off_nonmanifold_edges(faces: np.ndarray) -> np.ndarray:
     """Mask of the faces none of whose edges is shared by more than two faces. -> (F,) bool"""
-    bad = nonmanifold_edges(faces)
-    if not len(bad):
-        return np.ones(len(faces), dtype=bool)
-    edges = np.sort(np.stack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], axis=1), axis=2)  # (F, 3, 2)
-    key = edges[..., 0] * (int(faces.max()) + 1) + edges[..., 1]
-    return ~np.isin(key, bad[:, 0] * (int(faces.max()) + 1) + bad[:, 1]).any(axis=1)
+    edges = np.sort(half_edges(faces), axis=1)  # face f's edges at rows f, F + f, 2F + f
+    _, inverse, counts = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
+    return ~(counts[inverse.ravel()] > 2).reshape(3, len(faces)).any(axis=0)
 
 
 def hybrid_function(verts: np.ndarray, faces: np.ndarray, radius: float = 0.1,
