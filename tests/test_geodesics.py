@@ -278,5 +278,5 @@ def test_manifold_only_methods_name_the_file_and_the_bad_edge(method):
     from surfmnet.errors import InputError
 
     verts, faces = with_fin(*bumpy_sphere())
-    with pytest.raises(InputError, match=r"finned\.off: non-manifold \(1 edge.*'hybrid' or 'heat'"):
+    with pytest.raises(InputError, match=r"finned\.off: non-manifold: 1 edge.*'hybrid' or 'heat'"):
         geodesic_distances(verts, faces, sources=[0], method=method, source="finned.off")

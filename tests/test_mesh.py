@@ -6,7 +6,7 @@ import trimesh
 from conftest import write_off
 
 from surfmnet.errors import InputError
-from surfmnet.geometry.mesh import find_mesh_files, load_mesh, normalise, read_vts, remap_corres, surface_area, write_vts
+from surfmnet.geometry.mesh import find_mesh_files, load_mesh, nonmanifold_problem, normalise, read_vts, remap_corres, surface_area, write_vts
 
 
 @pytest.fixture
@@ -113,6 +113,9 @@ def test_non_manifold_edge(tmp_path, good_mesh):
     f = np.vstack([faces, [[a, b, len(verts)]]])  # a third face on edge (a, b)
     _expect(write_off(tmp_path / "nm.off", v, f), "non-manifold")
     load_mesh(tmp_path / "nm.off", allow_nonmanifold=True)
+    edge = sorted([int(a), int(b)])
+    assert nonmanifold_problem(f) == f"non-manifold: 1 edge(s) shared by more than two faces (first: vertices {edge})"
+    assert nonmanifold_problem(faces) is None
 
 
 def test_normalise_unit_area_and_centred(good_mesh):

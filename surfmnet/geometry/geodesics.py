@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterable
 import numpy as np
 
 from surfmnet.errors import InputError
-from surfmnet.geometry.mesh import half_edges, nonmanifold_edges
+from surfmnet.geometry.mesh import half_edges, nonmanifold_problem
 
 logger = logging.getLogger(__name__)
 
@@ -235,10 +235,9 @@ def distance_function(verts: np.ndarray, faces: np.ndarray, method: str = "heat"
         raise ValueError(f"geodesics method {method!r} takes no subdivisions (midpoint subdivision: {reason}); "
                          f"use subdivisions 0 or one of {SUBDIVIDED_METHODS}")
     if method in MANIFOLD_ONLY_METHODS:
-        bad = nonmanifold_edges(np.asarray(faces, dtype=np.int64))
-        if len(bad):
-            raise InputError(source, f"non-manifold ({len(bad)} edge(s) shared by more than two faces, first: "
-                             f"vertices {bad[0].tolist()}): geodesics method {method!r} needs a manifold mesh; "
+        problem = nonmanifold_problem(faces)
+        if problem:
+            raise InputError(source, f"{problem}: geodesics method {method!r} needs a manifold mesh; "
                              "use 'hybrid' or 'heat'")
     if method == "hybrid":
         return hybrid_function(verts, faces, radius=radius, subdivisions=subdivisions)

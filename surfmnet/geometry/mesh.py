@@ -188,6 +188,17 @@ def nonmanifold_edges(faces: np.ndarray) -> np.ndarray:
     return uniq[counts > 2]
 
 
+def nonmanifold_problem(faces: np.ndarray) -> str | None:
+    """What is non-manifold about a mesh, in the words every message uses; None where nothing is.
+
+    ``"non-manifold: 3 edge(s) shared by more than two faces (first: vertices [4, 9])"``
+    """
+    bad = nonmanifold_edges(np.asarray(faces, dtype=np.int64))
+    if not len(bad):
+        return None
+    return f"non-manifold: {len(bad)} edge(s) shared by more than two faces (first: vertices {bad[0].tolist()})"
+
+
 def validate_mesh(
     verts: np.ndarray,
     faces: np.ndarray,
@@ -259,11 +270,10 @@ def validate_mesh(
         verts, faces = verts[kept], remap[faces]
 
     if not allow_nonmanifold:
-        bad_edges = nonmanifold_edges(faces)
-        if len(bad_edges):
+        problem = nonmanifold_problem(faces)
+        if problem:
             raise InputError(
-                path, f"non-manifold: {len(bad_edges)} edge(s) shared by more than two faces "
-                f"(first: vertices {bad_edges[0].tolist()}); set `laplacian: robust` or `auto` "
+                path, f"{problem}; set `laplacian: robust` or `auto` "
                 "(surfmnet match: --laplacian robust or auto) to accept it",
             )
     if not allow_multiple_components:

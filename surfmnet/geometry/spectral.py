@@ -14,7 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
-from surfmnet.geometry.mesh import face_areas, nonmanifold_edges
+from surfmnet.geometry.mesh import face_areas, nonmanifold_problem
 
 logger = logging.getLogger(__name__)
 
@@ -91,11 +91,10 @@ def resolve_laplacian(choice: str, faces: np.ndarray, path: str | os.PathLike = 
         raise ValueError(f"unknown Laplacian {choice!r}; use one of {LAPLACIAN_CHOICES}")
     if choice != "auto":
         return choice
-    bad_edges = nonmanifold_edges(np.asarray(faces, dtype=np.int64))
-    if not len(bad_edges):
+    problem = nonmanifold_problem(faces)
+    if problem is None:
         return "cotan"
-    logger.warning("%s: non-manifold (%d edge(s) shared by more than two faces, first: vertices %s); "
-                   "using the robust Laplacian", path, len(bad_edges), bad_edges[0].tolist())
+    logger.warning("%s: %s; using the robust Laplacian", path, problem)
     return "robust"
 
 
