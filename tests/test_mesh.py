@@ -6,7 +6,16 @@ import trimesh
 from conftest import write_off
 
 from surfmnet.errors import InputError
-from surfmnet.geometry.mesh import find_mesh_files, load_mesh, nonmanifold_problem, normalise, read_vts, remap_corres, surface_area, write_vts
+from surfmnet.geometry.mesh import (
+    find_mesh_files,
+    load_mesh,
+    nonmanifold_problem,
+    normalise,
+    read_vts,
+    remap_corres,
+    surface_area,
+    write_vts,
+)
 
 
 @pytest.fixture
