@@ -27,13 +27,14 @@ import scipy.sparse as sp
 from surfmnet.cache import read_h5
 from surfmnet.geometry.geodesics import distance_function, pair_distances
 from surfmnet.geometry.mesh import surface_area
+from surfmnet.specs import GeodesicsSpec
 
 #: (label, method, subdivisions)
 VARIANTS = (("heat", "heat", 0), ("heat+1", "heat", 1), ("heat+2", "heat", 2), ("fmm", "fmm", 0),
             ("fmm+1", "fmm", 1), ("dijkstra", "dijkstra", 0), ("hybrid", "hybrid", 0), ("hybrid+1", "hybrid", 1),
             ("exact", "exact", 0))
 #: the hybrid variants' exact neighbourhood, in units of sqrt(area) (the workflow's default)
-HYBRID_RADIUS = 0.1
+HYBRID_RADIUS = GeodesicsSpec().radius
 
 
 def load_mesh(mesh_dir: Path, shape: str) -> dict[str, np.ndarray]:

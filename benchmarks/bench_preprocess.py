@@ -3,8 +3,9 @@
     python benchmarks/bench_preprocess.py --n-shapes 5 [--data ../shared/data/FAUST_r] [--geodesics 2]
 
 Prints seconds per shape for each step (load+normalise, Laplacian+eigenbasis K=120,
-SHOT, WKS+HKS, all-pairs geodesics) and the means. Goals per 5k-vertex shape on a
-2-core machine: eigenbasis <= 1.5 s, SHOT <= 0.5 s, geodesics <= 10 s.
+SHOT, WKS+HKS, all-pairs geodesics with the workflow's method, `preprocess.geodesics`'s defaults
+(`--geodesics-method` for another) and the means. Goals per 5k-vertex shape on a 2-core machine:
+eigenbasis <= 1.5 s, SHOT <= 0.5 s.
 """
 
 from __future__ import annotations
@@ -16,9 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from surfmnet.geometry.descriptors import hks, shot, vertex_normals, wks
-from surfmnet.geometry.geodesics import geodesic_distances
+from surfmnet.geometry.geodesics import GEODESIC_METHODS, geodesic_distances
 from surfmnet.geometry.mesh import find_mesh_files, load_mesh, normalise
 from surfmnet.geometry.spectral import eigenbasis, laplacian
+from surfmnet.specs import GeodesicsSpec, PreprocessSpec
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -28,7 +30,8 @@ def main() -> None:
     parser.add_argument("--data", default=str(REPO.parent / "shared" / "data" / "FAUST_r"))
     parser.add_argument("--n-shapes", type=int, default=5)
     parser.add_argument("--k", type=int, default=120)
-    parser.add_argument("--radius", type=float, default=0.05)
+    parser.add_argument("--radius", type=float, default=PreprocessSpec().shot_radius, help="SHOT radius / sqrt(area)")
+    parser.add_argument("--geodesics-method", default=GeodesicsSpec().method, choices=GEODESIC_METHODS)
     parser.add_argument("--geodesics", type=int, default=2, help="number of shapes to time all-pairs geodesics on")
     args = parser.parse_args()
     files = list(find_mesh_files(args.data).items())[: args.n_shapes]
@@ -58,7 +61,7 @@ def main() -> None:
         t4 = time.perf_counter()
         geod = float("nan")
         if i < args.geodesics:
-            geodesic_distances(verts, mesh.faces)
+            geodesic_distances(verts, mesh.faces, method=args.geodesics_method, radius=GeodesicsSpec().radius)
             geod = time.perf_counter() - t4
         row = [t1 - t0, t2 - t1, t3 - t2, t4 - t3, geod]
         rows.append(row)

@@ -5,7 +5,7 @@
 
 Each size is a FAUST mesh remeshed (pymeshlab) to that many vertices; each measurement
 runs in a fresh subprocess so its peak RSS (ru_maxrss) is its own. Steps: mesh preparation,
-eigenbasis (K=128), SHOT, all-pairs geodesics (written to HDF5 as the workflow does),
+eigenbasis (K=128), SHOT, all-pairs geodesics (the workflow's default method, written to HDF5 as it does),
 the evaluation of one pair (fmap, p2p, geodesic error from the stored matrix), DiffusionNet's
 operators, and one DiffusionNet training step (the `diffusion` section of config/config.yaml on WKS, a
 pair of two copies of the shape: median seconds of 5 steps after 2 warm-up steps): as configured
@@ -49,12 +49,17 @@ STEP = textwrap.dedent("""
     elif step == "shot":
         from surfmnet.geometry.descriptors import shot
         d, _ = read_h5(f"{work}/mesh.h5", expected_version=None)
-        desc = shot(d["verts"], d["faces"], radius=0.05)
+        from surfmnet.specs import PreprocessSpec
+        desc = shot(d["verts"], d["faces"], radius=PreprocessSpec().shot_radius)
         write_h5(f"{work}/shot.h5", {"shot": desc})
     elif step == "geodesics":
         from surfmnet.geometry.geodesics import geodesic_distances
+        from surfmnet.specs import GeodesicsSpec
         d, _ = read_h5(f"{work}/mesh.h5", expected_version=None)
-        write_h5(f"{work}/geod.h5", {"dist": geodesic_distances(d["verts"], d["faces"])})
+        spec = GeodesicsSpec()
+        dist = geodesic_distances(d["verts"], d["faces"], method=spec.method, subdivisions=spec.subdivisions,
+                                  radius=spec.radius)
+        write_h5(f"{work}/geod.h5", {"dist": dist})
     elif step == "evaluate":
         import torch
         from surfmnet.evaluation.metrics import geodesic_error

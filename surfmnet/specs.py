@@ -63,6 +63,34 @@ class PreprocessSpec:
 
 
 @dataclass(frozen=True)
+class GeodesicsSpec:
+    """The evaluation geodesics of one shape (the config's ``preprocess.geodesics``).
+
+    The defaults are the schema's (a test keeps them equal). ``method``: one of
+    :data:`surfmnet.geometry.geodesics.GEODESIC_METHODS`; ``radius``: the hybrid method's exact
+    neighbourhood, in units of sqrt(area); ``subdivisions``: midpoint-subdivision rounds solved on.
+    """
+
+    method: str = "hybrid"
+    radius: float = 0.1
+    subdivisions: int = 0
+
+    @classmethod
+    def from_config(cls, geodesics: Mapping[str, Any]) -> GeodesicsSpec:
+        """From a validated ``preprocess.geodesics`` section (global, or a dataset's after its overrides)."""
+        return cls(method=str(geodesics["method"]), radius=float(geodesics["radius"]),
+                   subdivisions=int(geodesics["subdivisions"]))
+
+    def params(self) -> dict[str, Any]:
+        """What a geodesics file records: the method, its subdivisions and, for hybrid, the radius."""
+        return {"method": self.method, "subdivisions": self.subdivisions,
+                **({"radius": self.radius} if self.method == "hybrid" else {})}
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
 class EvaluationSpec:
     """How a method's maps are computed and refined (the config's ``evaluate`` section).
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from helpers import deformed_sphere
 
-from surfmnet.specs import PreprocessSpec
+from surfmnet.specs import GeodesicsSpec, PreprocessSpec
 from surfmnet.workflow.stages import build_cache, compute_geodesics, compute_spectral, prepare_mesh
 
 REPO = Path(__file__).resolve().parents[1]
@@ -166,6 +166,6 @@ def dataset(tmp_path_factory):
         caches[name] = cache_h5
         if name in TEST:
             geodesics[name] = root / f"{name}.geod.h5"
-            compute_geodesics(mesh_h5, geodesics[name], method="heat", subdivisions=0, radius=0.1)
+            compute_geodesics(mesh_h5, geodesics[name], GeodesicsSpec(method="heat"))
     return root, caches, geodesics
 

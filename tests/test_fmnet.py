@@ -89,7 +89,7 @@ def dataset(tmp_path_factory):
                               "evecs": evecs, "shot": desc, "corres": inv.astype(np.int64)},
                  {"format_version": 1, "shape": name})
         geodesics.append(root / f"{name}.geod.h5")
-        write_h5(geodesics[-1], {"dist": geodesic_distances(verts, faces)}, {"format_version": 1, "shape": name})
+        write_h5(geodesics[-1], {"dist": geodesic_distances(verts, faces, method="heat")}, {"format_version": 1, "shape": name})
         perms.append(perm)
     return caches, geodesics, perms
 
@@ -139,7 +139,7 @@ def test_exact_map_has_zero_soft_error_and_beats_random_maps():
     verts_2, faces_2 = verts[perm] @ Q.T + t, inv[faces]
     phi_1, m_1 = _full_basis(verts, faces)
     phi_2, m_2 = _full_basis(verts_2, faces_2)
-    dist_2 = geodesic_distances(verts_2, faces_2)
+    dist_2 = geodesic_distances(verts_2, faces_2, method="heat")
     gt = inv  # vertex i of shape 1 is vertex inv[i] of shape 2
     T = lambda a: torch.as_tensor(a, dtype=torch.float64)[None]  # noqa: E731
     # pull-back of the map: (f o pi)(j) = f(perm[j]); C_12 = Phi_2^+ Pi Phi_1

@@ -22,7 +22,7 @@ def test_all_pairs_matrix_is_symmetric_with_zero_diagonal():
     import trimesh
 
     s = trimesh.creation.icosphere(subdivisions=2)
-    dist = geodesic_distances(s.vertices, s.faces)
+    dist = geodesic_distances(s.vertices, s.faces, method="heat")
     assert dist.shape == (len(s.vertices),) * 2
     np.testing.assert_allclose(dist, dist.T)
     assert np.all(np.diag(dist) == 0)
@@ -83,12 +83,12 @@ def test_subdivided_heat_is_closer_to_the_great_circle_at_short_range():
     sources = [0, 17, 100, 333]
     gc = great_circle(verts, sources)
     short = (gc > 0.5 * mean_edge(verts, faces)) & (gc < 4 * mean_edge(verts, faces))  # within about four edges
-    bias = {k: np.abs(geodesic_distances(verts, faces, sources, "heat", subdivisions=k)[short] / gc[short] - 1).mean()
+    bias = {k: np.abs(geodesic_distances(verts, faces, sources, method="heat", subdivisions=k)[short] / gc[short] - 1).mean()
             for k in (0, 1, 2)}
     # the heat method's smoothing shrinks with the edge length it is solved on
     assert bias[1] < 0.75 * bias[0] and bias[2] < 0.75 * bias[1]
     # fast marching over-estimates short distances; one subdivision reduces that too
-    fmm = {k: geodesic_distances(verts, faces, sources, "fmm", subdivisions=k)[short] / gc[short] for k in (0, 1)}
+    fmm = {k: geodesic_distances(verts, faces, sources, method="fmm", subdivisions=k)[short] / gc[short] for k in (0, 1)}
     assert np.abs(fmm[1] - 1).mean() < 0.8 * np.abs(fmm[0] - 1).mean()
 
 
@@ -168,8 +168,9 @@ def test_distances_permute_with_the_vertices(method, subdivisions):
     inverse = np.argsort(perm)
     new_verts, new_faces = verts[perm], inverse[faces]
     sources = [0, 11, 99]
-    old = geodesic_distances(verts, faces, sources=perm[sources], method=method, subdivisions=subdivisions)
-    new = geodesic_distances(new_verts, new_faces, sources=sources, method=method, subdivisions=subdivisions)
+    kw = {"method": method, "subdivisions": subdivisions, "radius": 0.3}
+    old = geodesic_distances(verts, faces, sources=perm[sources], **kw)
+    new = geodesic_distances(new_verts, new_faces, sources=sources, **kw)
     np.testing.assert_allclose(new, old[:, perm], atol=1e-8)
 
 
@@ -177,11 +178,12 @@ def test_compute_geodesics_records_method_and_subdivisions(tmp_path):
     import json
 
     from surfmnet.cache import read_h5, write_h5
+    from surfmnet.specs import GeodesicsSpec
     from surfmnet.workflow.stages import FORMAT_VERSION, compute_geodesics
 
     verts, faces = icosphere(1)
     write_h5(tmp_path / "mesh.h5", {"verts": verts, "faces": faces}, {"format_version": FORMAT_VERSION, "shape": "ico"})
-    compute_geodesics(tmp_path / "mesh.h5", tmp_path / "geod.h5", method="fmm", subdivisions=1, radius=0.1)
+    compute_geodesics(tmp_path / "mesh.h5", tmp_path / "geod.h5", GeodesicsSpec(method="fmm", subdivisions=1))
     data, attrs = read_h5(tmp_path / "geod.h5")
     params = attrs["params"] if isinstance(attrs["params"], dict) else json.loads(attrs["params"])
     assert params == {"method": "fmm", "subdivisions": 1}
@@ -280,3 +282,11 @@ def test_manifold_only_methods_name_the_file_and_the_bad_edge(method):
     verts, faces = with_fin(*bumpy_sphere())
     with pytest.raises(InputError, match=r"finned\.off: non-manifold: 1 edge.*'hybrid' or 'heat'"):
         geodesic_distances(verts, faces, sources=[0], method=method, source="finned.off")
+
+
+def test_hybrid_needs_its_radius_and_every_call_names_its_method():
+    verts, faces = icosphere(1)
+    with pytest.raises(ValueError, match="radius"):
+        geodesic_distances(verts, faces, sources=[0], method="hybrid")
+    with pytest.raises(TypeError):
+        geodesic_distances(verts, faces, [0], "heat")  # method is keyword-only, with no default

@@ -10,7 +10,7 @@ def test_faust_r_pair_end_to_end(tmp_path):
     from surfmnet.cache import read_h5
     from surfmnet.evaluation.metrics import geodesic_error
     from surfmnet.fmap.convert import fmap_from_p2p, p2p_from_fmap
-    from surfmnet.specs import PreprocessSpec
+    from surfmnet.specs import GeodesicsSpec, PreprocessSpec
     from surfmnet.workflow.stages import build_cache, compute_geodesics, compute_spectral, prepare_mesh
 
     root = shared_path("FAUST_r")
@@ -22,7 +22,7 @@ def test_faust_r_pair_end_to_end(tmp_path):
         compute_spectral(mesh, spec, k=30, laplacian="cotan")
         build_cache(mesh, spec, cache, PreprocessSpec())
         shapes[name] = read_h5(cache)[0]
-    compute_geodesics(tmp_path / "tr_reg_080.mesh.h5", tmp_path / "geod.h5", method="hybrid", subdivisions=0, radius=0.1)
+    compute_geodesics(tmp_path / "tr_reg_080.mesh.h5", tmp_path / "geod.h5", GeodesicsSpec())
     dist = read_h5(tmp_path / "geod.h5")[0]["dist"]
     a, b = shapes["tr_reg_080"], shapes["tr_reg_085"]
     assert abs(a["mass"].sum() - 1) < 1e-5 and a["shot"].shape == (len(a["verts"]), 352)

@@ -88,3 +88,11 @@ def test_run_record_splits_into_the_configs_a_training_takes():
         80, "cosine", 3, "cpu")
     with pytest.raises(ValueError, match=r"\['n_step'\].*'cpu'"):
         configs_from_run(RunSpec.from_config(schema_model, preset, {"n_step": 10}))
+
+
+def test_geodesics_record_defaults_are_the_schema_defaults():
+    from surfmnet.specs import GeodesicsSpec
+
+    assert GeodesicsSpec.from_config(_preprocess_defaults()["geodesics"]) == GeodesicsSpec()
+    assert GeodesicsSpec().params() == {"method": "hybrid", "subdivisions": 0, "radius": GeodesicsSpec().radius}
+    assert GeodesicsSpec(method="heat", subdivisions=1).params() == {"method": "heat", "subdivisions": 1}

@@ -170,7 +170,7 @@ def faces_off_nonmanifold_edges(faces: np.ndarray) -> np.ndarray:
     return ~(counts[inverse.ravel()] > 2).reshape(3, len(faces)).any(axis=0)
 
 
-def hybrid_function(verts: np.ndarray, faces: np.ndarray, radius: float = 0.1,
+def hybrid_function(verts: np.ndarray, faces: np.ndarray, radius: float,
                     subdivisions: int = 0) -> Callable[[int], np.ndarray]:
     """Per-source distances, exact within about ``radius`` of the source, heat beyond.
 
@@ -198,8 +198,8 @@ def hybrid_function(verts: np.ndarray, faces: np.ndarray, radius: float = 0.1,
     return hybrid
 
 
-def distance_function(verts: np.ndarray, faces: np.ndarray, method: str = "heat",
-                      subdivisions: int = 0, radius: float = 0.1, source: str = "<mesh>") -> Callable[[int], np.ndarray]:
+def distance_function(verts: np.ndarray, faces: np.ndarray, method: str, subdivisions: int = 0,
+                      radius: float | None = None, source: str = "<mesh>") -> Callable[[int], np.ndarray]:
     """A reusable per-source geodesic distance function (one factorisation / set-up, many sources).
 
     Parameters
@@ -210,8 +210,8 @@ def distance_function(verts: np.ndarray, faces: np.ndarray, method: str = "heat"
     subdivisions : int >= 0, rounds of midpoint subdivision before solving (heat, fmm, and the heat
         part of hybrid, see :data:`SUBDIVIDED_METHODS`); sources and returned distances are the
         original vertices'.
-    radius : hybrid only: the exact neighbourhood of each source, in the mesh's units
-        (:func:`hybrid_function`)
+    radius : hybrid only (required there): the exact neighbourhood of each source, in the mesh's
+        units (:func:`hybrid_function`; the workflow's is ``specs.GeodesicsSpec.radius`` x sqrt(area))
     source : the mesh's file, named in errors
 
     Returns
@@ -240,6 +240,8 @@ def distance_function(verts: np.ndarray, faces: np.ndarray, method: str = "heat"
             raise InputError(source, f"{problem}: geodesics method {method!r} needs a manifold mesh; "
                              "use 'hybrid' or 'heat'")
     if method == "hybrid":
+        if radius is None:
+            raise ValueError("geodesics method 'hybrid' needs its exact neighbourhood's radius")
         return hybrid_function(verts, faces, radius=radius, subdivisions=subdivisions)
     n = len(verts)
     verts, faces = subdivide_midpoints(verts, faces, subdivisions)
@@ -253,10 +255,11 @@ def geodesic_distances(
     verts: np.ndarray,
     faces: np.ndarray,
     sources: Iterable[int] | None = None,
-    method: str = "heat",
+    *,
+    method: str,
     progress: bool = False,
     subdivisions: int = 0,
-    radius: float = 0.1,
+    radius: float | None = None,
     source: str = "<mesh>",
 ) -> np.ndarray:
     """Geodesic distances from each source vertex to every vertex.
@@ -269,7 +272,7 @@ def geodesic_distances(
     method : one of :data:`GEODESIC_METHODS`
     subdivisions : int >= 0, rounds of midpoint subdivision the solver works on (see
         :func:`distance_function`); the result is restricted to the original vertices
-    radius : the hybrid method's exact neighbourhood (:func:`hybrid_function`)
+    radius : the hybrid method's exact neighbourhood (required for it; :func:`hybrid_function`)
     source : the mesh's file, named in errors
 
     Returns

@@ -16,7 +16,7 @@ import numpy as np
 from surfmnet.cache import FORMAT_VERSION, file_sha256, read_h5, write_h5
 from surfmnet.errors import InputError
 from surfmnet.geometry.mesh import load_mesh, normalise, read_vts, remap_corres, surface_area
-from surfmnet.specs import PreprocessSpec
+from surfmnet.specs import GeodesicsSpec, PreprocessSpec
 
 logger = logging.getLogger(__name__)
 
@@ -171,28 +171,26 @@ def build_operators(cache_h5: str | os.PathLike, out_path: str | os.PathLike) ->
     return {"seconds": seconds}
 
 
-def compute_geodesics(mesh_h5: str | os.PathLike, out_path: str | os.PathLike, *, method: str,
-                      subdivisions: int, radius: float) -> dict[str, Any]:
+def compute_geodesics(mesh_h5: str | os.PathLike, out_path: str | os.PathLike, spec: GeodesicsSpec) -> dict[str, Any]:
     """All-pairs geodesic distances on the normalised mesh (units of sqrt(area) = 1), float32.
 
-    ``subdivisions`` rounds of midpoint subdivision are solved on, restricted to the mesh's own
-    vertices (:func:`surfmnet.geometry.geodesics.distance_function`); ``radius``: the hybrid
+    ``spec.subdivisions`` rounds of midpoint subdivision are solved on, restricted to the mesh's own
+    vertices (:func:`surfmnet.geometry.geodesics.distance_function`); ``spec.radius``: the hybrid
     method's exact neighbourhood (units of sqrt(area), the mesh being normalised). The file's
-    ``params`` attribute records ``method``, ``subdivisions`` and, for hybrid, ``radius``.
+    ``params`` attribute records :meth:`GeodesicsSpec.params`.
     """
     from surfmnet.geometry.geodesics import geodesic_distances
 
     t0 = time.perf_counter()
     data, attrs = read_h5(mesh_h5, ["verts", "faces"])
-    dist = geodesic_distances(data["verts"], data["faces"].astype(np.int64), method=method, progress=True,
-                              subdivisions=int(subdivisions), radius=float(radius),
+    dist = geodesic_distances(data["verts"], data["faces"].astype(np.int64), method=spec.method, progress=True,
+                              subdivisions=spec.subdivisions, radius=spec.radius,
                               source=attrs.get("source_file", str(mesh_h5)))
     write_h5(out_path, {"dist": dist}, {"format_version": FORMAT_VERSION, "shape": attrs.get("shape"),
-                                        "params": {"method": method, "subdivisions": int(subdivisions),
-                                                   **({"radius": float(radius)} if method == "hybrid" else {})}})
+                                        "params": spec.params()})
     seconds = time.perf_counter() - t0
-    logger.info("%s: %dx%d geodesic matrix (%s, %d subdivisions, %.1fs)", attrs.get("shape"), *dist.shape, method,
-                int(subdivisions), seconds)
+    logger.info("%s: %dx%d geodesic matrix (%s, %d subdivisions, %.1fs)", attrs.get("shape"), *dist.shape,
+                spec.method, spec.subdivisions, seconds)
     return {"seconds": seconds}
 
 
