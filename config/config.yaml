@@ -28,9 +28,9 @@ train:
   preset: cpu               # a key of `presets` below
   seeds: [0]                # one model per seed for every trained method; tables: mean and std over seeds
   descriptor: shot          # shot | wks | hks: input descriptors of the network
-  # the supervised FMNet baseline trains with the dataset's preset, capped at this many seconds
-  # (a SURFMNet training's budget: its steps cost more; docs/results.md, "Baselines and refinements")
-  fmnet_max_seconds: 900
+  # the supervised FMNet baseline trains with the dataset's preset, for at most this many steps (about a
+  # SURFMNet training's time: its steps cost more; docs/results.md, "Baselines and refinements")
+  fmnet_max_steps: 2000
 
 # Training schedules (any `model` field may be overridden per preset). `paper` is the published
 # one (meant for a GPU); `cpu` is chosen by the training study (docs/results.md, "Choosing the CPU preset");

@@ -1,25 +1,18 @@
-"""Workflow settings resolved from the config: the FMNet baseline's capped schedule and the basis sizes."""
+"""Workflow settings resolved from the config: the FMNet baseline's schedule and the basis sizes."""
 
-from surfmnet.workflow.settings import capped_schedule
-
-
-def test_cap_is_added_to_a_preset_without_a_budget():
-    preset = {"name": "cpu", "n_steps": 8000, "max_seconds": None}
-    capped = capped_schedule(preset, 900)
-    assert capped == {"name": "cpu", "n_steps": 8000, "max_seconds": 900}
-    assert preset["max_seconds"] is None  # the preset itself is not changed
+from surfmnet.workflow.settings import capped_steps
 
 
-def test_the_smaller_of_the_two_budgets_wins():
-    assert capped_schedule({"max_seconds": 600}, 900)["max_seconds"] == 600
-    assert capped_schedule({"max_seconds": 1200}, 900)["max_seconds"] == 900
-    assert capped_schedule({"n_steps": 10}, 900)["max_seconds"] == 900
+def test_the_fmnet_cap_shortens_a_longer_preset_and_keeps_the_rest():
+    preset = {"name": "cpu", "n_steps": 8000, "lr": 1e-3, "max_seconds": None}
+    schedule = capped_steps(preset, 2000)
+    assert schedule == {"name": "cpu", "n_steps": 2000, "lr": 1e-3, "max_seconds": None}
+    assert preset["n_steps"] == 8000  # the preset itself is not changed
 
 
-def test_no_cap_keeps_the_preset():
-    preset = {"n_steps": 10, "max_seconds": 300}
-    assert capped_schedule(preset, None) == preset
-    assert "max_seconds" not in capped_schedule({"n_steps": 10}, None)
+def test_a_shorter_preset_or_no_cap_keeps_the_preset():
+    assert capped_steps({"n_steps": 250}, 2000) == {"n_steps": 250}
+    assert capped_steps({"n_steps": 10, "max_seconds": 300}, None) == {"n_steps": 10, "max_seconds": 300}
 
 
 def _config(**evaluate):

@@ -533,6 +533,7 @@ def test_shipped_presets_are_step_bound():
     config = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
     capped = {name: p["max_seconds"] for name, p in config["presets"].items() if p.get("max_seconds") is not None}
     assert capped == {}
+    assert not [key for key in config["train"] if "seconds" in key]  # nor the FMNet baseline's schedule
 
 
 def test_report_of_methods_without_training_needs_only_the_test_shapes(tmp_path):

@@ -22,13 +22,12 @@ def named_preset(config: Mapping[str, Any], name: str, key: str) -> dict[str, An
     return dict(config["presets"][name], name=name)
 
 
-def capped_schedule(preset: Mapping[str, Any], max_seconds: float | None) -> dict[str, Any]:
-    """``preset`` with its wall-clock budget capped at ``max_seconds`` (None: unchanged)."""
-    capped = dict(preset)
-    if max_seconds is not None:
-        own = capped.get("max_seconds")
-        capped["max_seconds"] = max_seconds if own is None else min(own, max_seconds)
-    return capped
+def capped_steps(preset: Mapping[str, Any], max_steps: int | None) -> dict[str, Any]:
+    """``preset`` with at most ``max_steps`` steps (None: unchanged); its other fields stay."""
+    schedule = dict(preset)
+    if max_steps is not None:
+        schedule["n_steps"] = min(int(schedule["n_steps"]), int(max_steps))
+    return schedule
 
 
 def diffusion_fields(config: Mapping[str, Any]) -> dict[str, Any]:

@@ -22,7 +22,7 @@ from surfmnet.workflow.datasets import NAME_PATTERN, resolve_datasets  # noqa: E
 from surfmnet.methods.names import METHOD_PATTERN, parse_method  # noqa: E402
 from surfmnet.workflow.settings import (  # noqa: E402
     basis_sizes,
-    capped_schedule,
+    capped_steps,
     check_config,
     diffusion_fields,
     named_preset,
@@ -277,8 +277,8 @@ def preset(wildcards):
 
 
 def fmnet_preset(wildcards):
-    """The FMNet baseline's schedule: the dataset's preset, capped at `train.fmnet_max_seconds`."""
-    return capped_schedule(preset(wildcards), config["train"]["fmnet_max_seconds"])
+    """The FMNet baseline's schedule: the dataset's preset, capped at `train.fmnet_max_steps` steps."""
+    return capped_steps(preset(wildcards), config["train"]["fmnet_max_steps"])
 
 
 def k_sizes(wildcards, chosen=None, studies=False, diffusion=False):

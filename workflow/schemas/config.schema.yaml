@@ -246,13 +246,13 @@ properties:
         default: shot
         description: "input descriptors of the network (xyz: centred coordinates, randomly rotated in training)"
       device: {enum: [auto, cpu, cuda], default: auto, description: "auto: CUDA when available"}
-      fmnet_max_seconds:
-        type: [number, "null"]
-        exclusiveMinimum: 0
-        default: 900
+      fmnet_max_steps:
+        type: [integer, "null"]
+        minimum: 1
+        default: 2000
         description: >
-          wall-clock cap of the supervised FMNet baseline's training, on top of its preset (its steps
-          cost more than SURFMNet's, docs/results.md "Baselines and refinements"; null - the preset's own budget)
+          most steps of the supervised FMNet baseline's training, a cap on its preset's n_steps (its
+          steps cost more than SURFMNet's, docs/results.md "Baselines and refinements"; null - the preset's)
   presets:
     description: training schedules by name; each may also override any `model` field
     type: object
