@@ -290,3 +290,30 @@ def test_hybrid_needs_its_radius_and_every_call_names_its_method():
         geodesic_distances(verts, faces, sources=[0], method="hybrid")
     with pytest.raises(TypeError):
         geodesic_distances(verts, faces, [0], "heat")  # method is keyword-only, with no default
+
+
+def test_the_exact_patch_is_the_sources_piece_only(monkeypatch):
+    """A patch mask with an island away from the source (as heat distances can give near a thin
+    gap): MMP runs on the source's piece alone (pygeodesic returns garbage source indices for
+    unreached vertices, which crashed FAUST 7k), and the distances it keeps are the global ones."""
+    pytest.importorskip("pygeodesic")
+    from surfmnet.geometry import geodesics
+
+    verts, faces = icosphere(3)
+    source = 0
+    antipode = int(np.argmin(verts @ verts[source]))
+    exact = geodesic_distances(verts, faces, sources=[source, antipode], method="exact")
+    inside = (exact[0] < 0.6) | (exact[1] < 0.4)  # the source's cap and an island around the antipode
+    sizes = []
+    real = geodesics._exact_algorithm
+
+    def recording(v, f):
+        sizes.append(len(v))
+        return real(v, f)
+
+    monkeypatch.setattr(geodesics, "_exact_algorithm", recording)
+    near, dist = geodesics.patch_exact(verts, faces, source, inside)
+    cap = np.unique(faces[(exact[0] < 0.6)[faces].all(axis=1)])
+    assert sizes == [len(cap)]  # the island's vertices never reach MMP
+    assert len(near) > 10 and np.all(exact[0][near] < 0.6)
+    np.testing.assert_allclose(dist, exact[0][near], atol=1e-9)

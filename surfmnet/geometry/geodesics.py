@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterable
 import numpy as np
 
 from surfmnet.errors import InputError
-from surfmnet.geometry.mesh import half_edges, nonmanifold_problem
+from surfmnet.geometry.mesh import face_components, half_edges, nonmanifold_problem
 
 logger = logging.getLogger(__name__)
 
@@ -148,6 +148,15 @@ def patch_exact(verts: np.ndarray, faces: np.ndarray, source: int, inside: np.nd
     where = np.searchsorted(patch_verts, source)
     if where >= len(patch_verts) or patch_verts[where] != source:
         return np.empty(0, dtype=np.int64), np.empty(0)
+    # only the source's connected piece: MMP leaves the other pieces unreached, and pygeodesic then
+    # returns garbage source indices for them (an OverflowError, or worse); their vertices have no
+    # patch distance, so the heat distances stay there
+    labels = face_components(local, len(patch_verts))
+    piece = labels == labels[np.flatnonzero((local == where).any(axis=1))[0]]
+    if not piece.all():
+        patch_verts, local = np.unique(patch_verts[local[piece]], return_inverse=True)
+        local = local.reshape(-1, 3)
+        where = np.searchsorted(patch_verts, source)
     dist, _ = _exact_algorithm(verts[patch_verts], local).geodesicDistances(np.array([where], dtype=np.int32), None)
     dist = np.asarray(dist, dtype=np.float64)
     edges = np.sort(np.concatenate([local[:, [0, 1]], local[:, [1, 2]], local[:, [2, 0]]]), axis=1)
