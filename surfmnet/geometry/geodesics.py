@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterable
 import numpy as np
 
 from surfmnet.errors import InputError
-from surfmnet.geometry.mesh import face_components, half_edges, nonmanifold_problem
+from surfmnet.geometry.mesh import half_edges, nonmanifold_problem
 
 logger = logging.getLogger(__name__)
 
@@ -128,6 +128,17 @@ def _exact_algorithm(verts: np.ndarray, faces: np.ndarray):
                                         np.ascontiguousarray(faces, dtype=np.int32))
 
 
+def _vertex_components(faces: np.ndarray, n_verts: int) -> np.ndarray:
+    """(n_verts,) connected-component label of each vertex (through the faces' edges; two edges
+    per face connect its three vertices). Cheaper per call than ``mesh.face_components``."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
+    graph = sp.csr_matrix((np.ones(len(edges), dtype=np.int8), (edges[:, 0], edges[:, 1])), shape=(n_verts, n_verts))
+    return connected_components(graph, directed=False)[1]
+
+
 def patch_exact(verts: np.ndarray, faces: np.ndarray, source: int, inside: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact distances from ``source`` on the patch of faces whose three vertices are ``inside``,
     and the patch vertices where they are global geodesic distances.
@@ -151,8 +162,8 @@ def patch_exact(verts: np.ndarray, faces: np.ndarray, source: int, inside: np.nd
     # only the source's connected piece: MMP leaves the other pieces unreached, and pygeodesic then
     # returns garbage source indices for them (an OverflowError, or worse); their vertices have no
     # patch distance, so the heat distances stay there
-    labels = face_components(local, len(patch_verts))
-    piece = labels == labels[np.flatnonzero((local == where).any(axis=1))[0]]
+    labels = _vertex_components(local, len(patch_verts))
+    piece = labels[local[:, 0]] == labels[where]
     if not piece.all():
         patch_verts, local = np.unique(patch_verts[local[piece]], return_inverse=True)
         local = local.reshape(-1, 3)
