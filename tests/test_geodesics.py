@@ -59,7 +59,7 @@ def test_dijkstra_is_exact_on_a_grid_graph_and_over_estimates_a_sphere(sphere):
     assert np.abs(d - great_circle).max() < 0.1 * np.pi
 
 
-# subdivisions, exact (pygeodesic), vertex order
+# subdivisions, exact (tvb-gdist), vertex order
 
 
 def icosphere(level):
@@ -130,7 +130,7 @@ def test_subdivide_midpoints_keeps_vertices_first_and_the_area():
 
 
 def test_exact_matches_great_circles_and_is_symmetric():
-    pytest.importorskip("pygeodesic")
+    pytest.importorskip("gdist")
     verts, faces = icosphere(3)
     sources = list(range(0, len(verts), 40))
     dist = geodesic_distances(verts, faces, sources=sources, method="exact")
@@ -152,9 +152,8 @@ def test_exact_matches_great_circles_and_is_symmetric():
 def test_exact_names_the_missing_package(monkeypatch):
     import sys
 
-    monkeypatch.setitem(sys.modules, "pygeodesic", None)
-    monkeypatch.setitem(sys.modules, "pygeodesic.geodesic", None)
-    with pytest.raises(ImportError, match=r"pygeodesic.*pip install"):
+    monkeypatch.setitem(sys.modules, "gdist", None)
+    with pytest.raises(ImportError, match=r"tvb-gdist.*pip install"):
         geodesic_distances(*icosphere(1), sources=[0], method="exact")
 
 
@@ -162,7 +161,7 @@ def test_exact_names_the_missing_package(monkeypatch):
                                                  ("exact", 0), ("hybrid", 0)])
 def test_distances_permute_with_the_vertices(method, subdivisions):
     if method in ("exact", "hybrid"):
-        pytest.importorskip("pygeodesic")
+        pytest.importorskip("gdist")
     verts, faces = icosphere(2)
     perm = np.random.default_rng(0).permutation(len(verts))  # new vertex i is old vertex perm[i]
     inverse = np.argsort(perm)
@@ -211,7 +210,7 @@ def bumpy_sphere(level=3):
 
 
 def test_hybrid_is_exact_near_the_source_and_heat_far_from_it():
-    pytest.importorskip("pygeodesic")
+    pytest.importorskip("gdist")
     verts, faces = bumpy_sphere()
     sources, radius = [0, 17, 300], 0.5
     exact = geodesic_distances(verts, faces, sources=sources, method="exact")
@@ -227,7 +226,7 @@ def test_hybrid_is_exact_near_the_source_and_heat_far_from_it():
 
 
 def test_hybrid_patch_distances_are_never_claimed_beyond_the_proven_zone():
-    pytest.importorskip("pygeodesic")
+    pytest.importorskip("gdist")
     from surfmnet.geometry.geodesics import patch_exact
 
     verts, faces = bumpy_sphere()
@@ -241,7 +240,7 @@ def test_hybrid_patch_distances_are_never_claimed_beyond_the_proven_zone():
 
 
 def test_hybrid_reads_short_great_circles_better_than_heat():
-    pytest.importorskip("pygeodesic")
+    pytest.importorskip("gdist")
     verts, faces = icosphere(4)
     sources = [0, 100, 1000]
     truth = great_circle(verts, sources)
@@ -254,7 +253,7 @@ def test_hybrid_reads_short_great_circles_better_than_heat():
 def test_hybrid_on_a_non_manifold_mesh_keeps_exact_distances_away_from_the_bad_edge():
     """A fin on one edge (three faces on it) would corrupt MMP's memory: the exact patches leave out that
     edge's faces, so elsewhere the distances are the clean mesh's exact ones, and near it the heat ones."""
-    pytest.importorskip("pygeodesic")
+    pytest.importorskip("gdist")
     from helpers import with_fin
 
     verts, faces = bumpy_sphere()
@@ -294,9 +293,8 @@ def test_hybrid_needs_its_radius_and_every_call_names_its_method():
 
 def test_the_exact_patch_is_the_sources_piece_only(monkeypatch):
     """A patch mask with an island away from the source (as heat distances can give near a thin
-    gap): MMP runs on the source's piece alone (pygeodesic returns garbage source indices for
-    unreached vertices, which crashed FAUST 7k), and the distances it keeps are the global ones."""
-    pytest.importorskip("pygeodesic")
+    gap): MMP runs on the source's piece alone, and the distances it keeps are the global ones."""
+    pytest.importorskip("gdist")
     from surfmnet.geometry import geodesics
 
     verts, faces = icosphere(3)
@@ -305,15 +303,40 @@ def test_the_exact_patch_is_the_sources_piece_only(monkeypatch):
     exact = geodesic_distances(verts, faces, sources=[source, antipode], method="exact")
     inside = (exact[0] < 0.6) | (exact[1] < 0.4)  # the source's cap and an island around the antipode
     sizes = []
-    real = geodesics._exact_algorithm
+    real = geodesics.exact_distances
 
-    def recording(v, f):
+    def recording(v, f, i):
         sizes.append(len(v))
-        return real(v, f)
+        return real(v, f, i)
 
-    monkeypatch.setattr(geodesics, "_exact_algorithm", recording)
+    monkeypatch.setattr(geodesics, "exact_distances", recording)
     near, dist = geodesics.patch_exact(verts, faces, source, inside)
     cap = np.unique(faces[(exact[0] < 0.6)[faces].all(axis=1)])
     assert sizes == [len(cap)]  # the island's vertices never reach MMP
     assert len(near) > 10 and np.all(exact[0][near] < 0.6)
     np.testing.assert_allclose(dist, exact[0][near], atol=1e-9)
+
+
+def test_a_vertex_mmp_does_not_reach_bounds_the_patch(monkeypatch):
+    """MMP now and then leaves a vertex of a connected patch unreached (inf; FAUST 7k): that vertex
+    keeps its heat distance, and so does every vertex the faces around it could shorten."""
+    pytest.importorskip("gdist")
+    from surfmnet.geometry import geodesics
+
+    verts, faces = icosphere(3)
+    exact = geodesic_distances(verts, faces, sources=[0], method="exact")[0]
+    inside = exact < 0.8
+    near, _ = geodesics.patch_exact(verts, faces, 0, inside)
+    lost = int(near[np.argsort(exact[near])[len(near) // 3]])  # a vertex well inside the claimed disc
+    real = geodesics.exact_distances
+
+    def losing(v, f, i):
+        dist = real(v, f, i)
+        dist[np.flatnonzero(np.all(np.isclose(v, verts[lost]), axis=1))] = np.inf
+        return dist
+
+    monkeypatch.setattr(geodesics, "exact_distances", losing)
+    kept, dist = geodesics.patch_exact(verts, faces, 0, inside)
+    assert lost not in kept and np.all(np.isfinite(dist))
+    assert np.all(exact[kept] < exact[lost])  # nothing at or beyond the lost vertex is claimed
+    np.testing.assert_allclose(dist, exact[kept], atol=1e-9)

@@ -17,7 +17,7 @@ from surfmnet.geometry.mesh import half_edges, nonmanifold_problem
 
 logger = logging.getLogger(__name__)
 
-#: heat / fmm (potpourri3d), exact (MMP, the optional pygeodesic package), dijkstra (shortest paths
+#: heat / fmm (potpourri3d), exact (MMP, the tvb-gdist package), dijkstra (shortest paths
 #: along mesh edges, scipy: what the ULRSSM family's benchmark files use; it over-estimates surface distances)
 #: hybrid: exact MMP on a patch around each source where the patch provably holds the shortest path,
 #: heat (on the subdivided mesh) beyond it (:func:`hybrid_function`)
@@ -33,8 +33,8 @@ SUBDIVIDED_METHODS = ("heat", "fmm", "hybrid")
 #: refuses); ``hybrid`` leaves the faces of non-manifold edges out of its exact patches instead
 MANIFOLD_ONLY_METHODS = ("exact", "fmm")
 
-PYGEODESIC_MISSING = ("geodesics methods 'exact' and 'hybrid' need the optional package pygeodesic "
-                      "(pip install 'pygeodesic>=0.1.11,<0.2', or pip install -e '.[dev]')")
+GDIST_MISSING = ("geodesics methods 'exact' and 'hybrid' need the package tvb-gdist "
+                 "(pip install 'tvb-gdist>=2.1,<3', or pip install -e .)")
 
 
 def subdivide_midpoints(verts: np.ndarray, faces: np.ndarray, rounds: int) -> tuple[np.ndarray, np.ndarray]:
@@ -84,11 +84,8 @@ def _solver(verts: np.ndarray, faces: np.ndarray, method: str) -> Callable[[int]
 
         return fmm
     if method == "exact":
-        algorithm = _exact_algorithm(verts, faces)
-
         def exact(i: int) -> np.ndarray:
-            dist, _ = algorithm.geodesicDistances(np.array([int(i)], dtype=np.int32), None)
-            return np.asarray(dist, dtype=np.float64)
+            return exact_distances(verts, faces, int(i))
 
         return exact
     if method == "dijkstra":
@@ -119,13 +116,20 @@ def _solver(verts: np.ndarray, faces: np.ndarray, method: str) -> Callable[[int]
     raise ValueError(f"unknown geodesic method {method!r}; use one of {GEODESIC_METHODS}")
 
 
-def _exact_algorithm(verts: np.ndarray, faces: np.ndarray):
+def exact_distances(verts: np.ndarray, faces: np.ndarray, source: int) -> np.ndarray:
+    """Exact polyhedral (MMP) distances from vertex ``source`` to every vertex (tvb-gdist). -> (V,) float64
+
+    A vertex the propagation does not reach gets ``inf``: every vertex of another connected piece,
+    and now and then a vertex of the source's own piece (Kirsanov's MMP loses a few windows on some
+    meshes: 2-3 vertices for 3 of FAUST 7k ``tr_reg_083``'s 6890 source patches).
+    """
     try:
-        import pygeodesic.geodesic as geo
+        import gdist
     except ImportError:
-        raise ImportError(PYGEODESIC_MISSING) from None
-    return geo.PyGeodesicAlgorithmExact(np.ascontiguousarray(verts, dtype=np.float64),
-                                        np.ascontiguousarray(faces, dtype=np.int32))
+        raise ImportError(GDIST_MISSING) from None
+    return np.asarray(gdist.compute_gdist(np.ascontiguousarray(verts, dtype=np.float64),
+                                          np.ascontiguousarray(faces, dtype=np.int32),
+                                          np.array([source], dtype=np.int32)), dtype=np.float64)
 
 
 def _vertex_components(faces: np.ndarray, n_verts: int) -> np.ndarray:
@@ -159,27 +163,28 @@ def patch_exact(verts: np.ndarray, faces: np.ndarray, source: int, inside: np.nd
     where = np.searchsorted(patch_verts, source)
     if where >= len(patch_verts) or patch_verts[where] != source:
         return np.empty(0, dtype=np.int64), np.empty(0)
-    # only the source's connected piece: MMP leaves the other pieces unreached, and pygeodesic then
-    # returns garbage source indices for them (an OverflowError, or worse); their vertices have no
-    # patch distance, so the heat distances stay there
+    # only the source's connected piece (MMP cannot reach the others): their vertices keep the heat distances
     labels = _vertex_components(local, len(patch_verts))
     piece = labels[local[:, 0]] == labels[where]
     if not piece.all():
         patch_verts, local = np.unique(patch_verts[local[piece]], return_inverse=True)
         local = local.reshape(-1, 3)
         where = np.searchsorted(patch_verts, source)
-    dist, _ = _exact_algorithm(verts[patch_verts], local).geodesicDistances(np.array([where], dtype=np.int32), None)
-    dist = np.asarray(dist, dtype=np.float64)
+    dist = exact_distances(verts[patch_verts], local, int(where))
     edges = np.sort(np.concatenate([local[:, [0, 1]], local[:, [1, 2]], local[:, [2, 0]]]), axis=1)
     unique, count = np.unique(edges, axis=0, return_counts=True)
     boundary = unique[count == 1]  # edges of one patch face
+    unreached = ~np.isfinite(dist)
+    if unreached.any():  # the faces at a vertex MMP did not reach leave the patch: their edges bound it too
+        lost = unreached[local].any(axis=1)
+        boundary = np.unique(np.concatenate([boundary, np.sort(half_edges(local[lost]), axis=1)]), axis=0)
     if len(boundary):
         lv = verts[patch_verts]
         half = 0.5 * np.linalg.norm(lv[boundary[:, 0]] - lv[boundary[:, 1]], axis=1)
         r_safe = float((np.minimum(dist[boundary[:, 0]], dist[boundary[:, 1]]) - half).min())
     else:
         r_safe = np.inf  # the patch is the whole (closed) surface
-    keep = dist <= r_safe
+    keep = np.isfinite(dist) & (dist <= r_safe)
     return patch_verts[keep], dist[keep]
 
 
@@ -206,7 +211,7 @@ def hybrid_function(verts: np.ndarray, faces: np.ndarray, radius: float,
     verts = np.ascontiguousarray(verts, dtype=np.float64)
     faces = np.ascontiguousarray(faces, dtype=np.int64)
     far = distance_function(verts, faces, "heat", subdivisions)
-    _exact_algorithm(verts[:3], np.array([[0, 1, 2]]))  # a missing pygeodesic fails here, not per source
+    exact_distances(verts[:3], np.array([[0, 1, 2]]), 0)  # a missing tvb-gdist fails here, not per source
     manifold_faces = faces[faces_off_nonmanifold_edges(faces)]
 
     def hybrid(i: int) -> np.ndarray:

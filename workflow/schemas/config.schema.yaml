@@ -58,7 +58,7 @@ $defs:
             description: >
               distances the tables are scored with: hybrid (exact MMP polyhedral distances within `radius` of
               each source, where they provably are global, and the heat method beyond: the README's protocol),
-              heat method or fast marching (potpourri3d), exact MMP everywhere (pygeodesic; slow), or shortest
+              heat method or fast marching (potpourri3d), exact MMP everywhere (tvb-gdist; slow), or shortest
               paths along mesh edges
           radius:
             type: number
