@@ -29,7 +29,7 @@ dependencies:
   - pip:
       - pymeshlab>=2023.12
       - potpourri3d>=1.0,<2
-      - tvb-gdist>=2.1,<3
+      - tvb-gdist>=2.9.2,<3
       - robust-laplacian>=0.2.7,<2
       - pyfmaps>=1.0,<2
       - -e .

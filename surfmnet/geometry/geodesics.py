@@ -34,7 +34,7 @@ SUBDIVIDED_METHODS = ("heat", "fmm", "hybrid")
 MANIFOLD_ONLY_METHODS = ("exact", "fmm")
 
 GDIST_MISSING = ("geodesics methods 'exact' and 'hybrid' need the package tvb-gdist "
-                 "(pip install 'tvb-gdist>=2.1,<3', or pip install -e .)")
+                 "(pip install 'tvb-gdist>=2.9.2,<3', or pip install -e .)")
 
 
 def subdivide_midpoints(verts: np.ndarray, faces: np.ndarray, rounds: int) -> tuple[np.ndarray, np.ndarray]:
