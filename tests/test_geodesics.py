@@ -340,3 +340,15 @@ def test_a_vertex_mmp_does_not_reach_bounds_the_patch(monkeypatch):
     assert lost not in kept and np.all(np.isfinite(dist))
     assert np.all(exact[kept] < exact[lost])  # nothing at or beyond the lost vertex is claimed
     np.testing.assert_allclose(dist, exact[kept], atol=1e-9)
+
+
+def test_unreached_distances_name_the_file_method_and_source(monkeypatch):
+    from surfmnet.errors import InputError
+    from surfmnet.geometry import geodesics
+
+    verts, faces = icosphere(1)
+    solve = geodesics._solver(verts, faces, "heat")
+    monkeypatch.setattr(geodesics, "_solver", lambda v, f, m: lambda i: np.where(np.arange(len(v)) == 3, np.inf, solve(i)))
+    message = r"ico\.off: geodesics method 'heat' left 2 distance\(s\) unreached \(first from vertex 0"
+    with pytest.raises(InputError, match=message):
+        geodesic_distances(verts, faces, sources=[0, 5], method="heat", source="ico.off")

@@ -318,8 +318,12 @@ def geodesic_distances(
         iterator = tqdm(src, desc=f"geodesics ({label})", unit="src", mininterval=2.0)
     for row, s in enumerate(iterator):
         out[row] = fn(int(s))
-    if not np.all(np.isfinite(out)):
-        raise RuntimeError("geodesic solver returned non-finite distances (disconnected mesh?)")
+    bad = ~np.isfinite(out)
+    if bad.any():
+        row = int(np.flatnonzero(bad.any(axis=1))[0])
+        raise InputError(source, f"geodesics method {method!r} left {int(bad.sum())} distance(s) unreached "
+                         f"(first from vertex {int(src[row])}: {int(bad[row].sum())} vertices); a mesh in several "
+                         "pieces, or MMP's occasional lost windows with 'exact' (use 'hybrid')")
     np.maximum(out, 0.0, out=out)
     if all_sources:
         out = 0.5 * (out + out.T)
