@@ -86,9 +86,6 @@ class GeodesicsSpec:
         return {"method": self.method, "subdivisions": self.subdivisions,
                 **({"radius": self.radius} if self.method == "hybrid" else {})}
 
-    def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
 
 @dataclass(frozen=True)
 class EvaluationSpec:

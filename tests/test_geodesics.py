@@ -130,7 +130,6 @@ def test_subdivide_midpoints_keeps_vertices_first_and_the_area():
 
 
 def test_exact_matches_great_circles_and_is_symmetric():
-    pytest.importorskip("gdist")
     verts, faces = icosphere(3)
     sources = list(range(0, len(verts), 40))
     dist = geodesic_distances(verts, faces, sources=sources, method="exact")
@@ -160,8 +159,6 @@ def test_exact_names_the_missing_package(monkeypatch):
 @pytest.mark.parametrize("method,subdivisions", [("heat", 0), ("heat", 1), ("fmm", 0), ("fmm", 1), ("dijkstra", 0),
                                                  ("exact", 0), ("hybrid", 0)])
 def test_distances_permute_with_the_vertices(method, subdivisions):
-    if method in ("exact", "hybrid"):
-        pytest.importorskip("gdist")
     verts, faces = icosphere(2)
     perm = np.random.default_rng(0).permutation(len(verts))  # new vertex i is old vertex perm[i]
     inverse = np.argsort(perm)
@@ -210,7 +207,6 @@ def bumpy_sphere(level=3):
 
 
 def test_hybrid_is_exact_near_the_source_and_heat_far_from_it():
-    pytest.importorskip("gdist")
     verts, faces = bumpy_sphere()
     sources, radius = [0, 17, 300], 0.5
     exact = geodesic_distances(verts, faces, sources=sources, method="exact")
@@ -226,7 +222,6 @@ def test_hybrid_is_exact_near_the_source_and_heat_far_from_it():
 
 
 def test_hybrid_patch_distances_are_never_claimed_beyond_the_proven_zone():
-    pytest.importorskip("gdist")
     from surfmnet.geometry.geodesics import patch_exact
 
     verts, faces = bumpy_sphere()
@@ -240,7 +235,6 @@ def test_hybrid_patch_distances_are_never_claimed_beyond_the_proven_zone():
 
 
 def test_hybrid_reads_short_great_circles_better_than_heat():
-    pytest.importorskip("gdist")
     verts, faces = icosphere(4)
     sources = [0, 100, 1000]
     truth = great_circle(verts, sources)
@@ -253,7 +247,6 @@ def test_hybrid_reads_short_great_circles_better_than_heat():
 def test_hybrid_on_a_non_manifold_mesh_keeps_exact_distances_away_from_the_bad_edge():
     """A fin on one edge (three faces on it) would corrupt MMP's memory: the exact patches leave out that
     edge's faces, so elsewhere the distances are the clean mesh's exact ones, and near it the heat ones."""
-    pytest.importorskip("gdist")
     from helpers import with_fin
 
     verts, faces = bumpy_sphere()
@@ -294,7 +287,6 @@ def test_hybrid_needs_its_radius_and_every_call_names_its_method():
 def test_the_exact_patch_is_the_sources_piece_only(monkeypatch):
     """A patch mask with an island away from the source (as heat distances can give near a thin
     gap): MMP runs on the source's piece alone, and the distances it keeps are the global ones."""
-    pytest.importorskip("gdist")
     from surfmnet.geometry import geodesics
 
     verts, faces = icosphere(3)
@@ -320,7 +312,6 @@ def test_the_exact_patch_is_the_sources_piece_only(monkeypatch):
 def test_a_vertex_mmp_does_not_reach_bounds_the_patch(monkeypatch):
     """MMP now and then leaves a vertex of a connected patch unreached (inf; FAUST 7k): that vertex
     keeps its heat distance, and so does every vertex the faces around it could shorten."""
-    pytest.importorskip("gdist")
     from surfmnet.geometry import geodesics
 
     verts, faces = icosphere(3)

@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterable
 import numpy as np
 
 from surfmnet.errors import InputError
-from surfmnet.geometry.mesh import half_edges, nonmanifold_problem
+from surfmnet.geometry.mesh import half_edges, nonmanifold_problem, vertex_components
 
 logger = logging.getLogger(__name__)
 
@@ -132,17 +132,6 @@ def exact_distances(verts: np.ndarray, faces: np.ndarray, source: int) -> np.nda
                                           np.array([source], dtype=np.int32)), dtype=np.float64)
 
 
-def _vertex_components(faces: np.ndarray, n_verts: int) -> np.ndarray:
-    """(n_verts,) connected-component label of each vertex (through the faces' edges; two edges
-    per face connect its three vertices). Cheaper per call than ``mesh.face_components``."""
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components
-
-    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
-    graph = sp.csr_matrix((np.ones(len(edges), dtype=np.int8), (edges[:, 0], edges[:, 1])), shape=(n_verts, n_verts))
-    return connected_components(graph, directed=False)[1]
-
-
 def patch_exact(verts: np.ndarray, faces: np.ndarray, source: int, inside: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact distances from ``source`` on the patch of faces whose three vertices are ``inside``,
     and the patch vertices where they are global geodesic distances.
@@ -164,20 +153,18 @@ def patch_exact(verts: np.ndarray, faces: np.ndarray, source: int, inside: np.nd
     if where >= len(patch_verts) or patch_verts[where] != source:
         return np.empty(0, dtype=np.int64), np.empty(0)
     # only the source's connected piece (MMP cannot reach the others): their vertices keep the heat distances
-    labels = _vertex_components(local, len(patch_verts))
+    labels = vertex_components(local, len(patch_verts))
     piece = labels[local[:, 0]] == labels[where]
     if not piece.all():
         patch_verts, local = np.unique(patch_verts[local[piece]], return_inverse=True)
         local = local.reshape(-1, 3)
         where = np.searchsorted(patch_verts, source)
     dist = exact_distances(verts[patch_verts], local, int(where))
-    edges = np.sort(np.concatenate([local[:, [0, 1]], local[:, [1, 2]], local[:, [2, 0]]]), axis=1)
-    unique, count = np.unique(edges, axis=0, return_counts=True)
+    unique, count = np.unique(np.sort(half_edges(local), axis=1), axis=0, return_counts=True)
     boundary = unique[count == 1]  # edges of one patch face
     unreached = ~np.isfinite(dist)
     if unreached.any():  # the faces at a vertex MMP did not reach leave the patch: their edges bound it too
-        lost = unreached[local].any(axis=1)
-        boundary = np.unique(np.concatenate([boundary, np.sort(half_edges(local[lost]), axis=1)]), axis=0)
+        boundary = np.concatenate([boundary, half_edges(local[unreached[local].any(axis=1)])])
     if len(boundary):
         lv = verts[patch_verts]
         half = 0.5 * np.linalg.norm(lv[boundary[:, 0]] - lv[boundary[:, 1]], axis=1)

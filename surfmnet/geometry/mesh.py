@@ -161,19 +161,26 @@ def half_edges(faces: np.ndarray) -> np.ndarray:
     return np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]], axis=0)
 
 
-def face_components(faces: np.ndarray, n_verts: int) -> np.ndarray:
-    """(F,) connected-component label of each face (faces sharing a vertex are connected)."""
+def vertex_components(faces: np.ndarray, n_verts: int) -> np.ndarray:
+    """(n_verts,) connected-component label of each vertex through the faces (two edges per face
+    connect its three vertices; a vertex no face uses is a component of its own)."""
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
 
     f = np.asarray(faces, dtype=np.int64)
-    n_f = len(f)
-    rows = np.repeat(np.arange(n_f), 3)
-    inc = sp.csr_matrix((np.ones(3 * n_f), (rows, f.ravel())), shape=(n_f, n_verts))
-    # connecting through vertices (not only edges) matches what "one body" means for trimesh's
-    # body_count and catches bow-tie-joined pieces as one component, which the manifold check rejects
-    _, lab = connected_components(sp.bmat([[None, inc], [inc.T, None]]), directed=False)
-    return lab[:n_f]
+    edges = np.concatenate([f[:, [0, 1]], f[:, [1, 2]]])
+    graph = sp.csr_matrix((np.ones(len(edges), dtype=np.int8), (edges[:, 0], edges[:, 1])), shape=(n_verts, n_verts))
+    return connected_components(graph, directed=False)[1]
+
+
+def face_components(faces: np.ndarray, n_verts: int) -> np.ndarray:
+    """(F,) connected-component label of each face (faces sharing a vertex are connected).
+
+    Connecting through vertices (not only edges) matches what "one body" means for trimesh's
+    body_count and catches bow-tie-joined pieces as one component, which the manifold check rejects.
+    """
+    labels = vertex_components(faces, n_verts)[np.asarray(faces, dtype=np.int64)[:, 0]]
+    return np.unique(labels, return_inverse=True)[1].ravel()
 
 
 def count_components(n_verts: int, faces: np.ndarray) -> int:
