@@ -103,7 +103,7 @@ studies:
   protocols: {methods: [diffusion_sub, surfmnet_sub]}
   # results/studies/<d>/remeshing.md: <d>'s networks on the same test shapes meshed otherwise
   remeshing:
-    datasets: [faust_iso12k, faust_graded, faust_anisotropic]
+    datasets: [faust_iso12k, faust_graded, faust_anisotropic, faust_marching, faust_shuffled]
     methods: [diffusion_sub, surfmnet_sub]
   # results/studies/<d>/training.md: variants of the loss conventions, initialisation and schedule,
   # each trained for `seconds` of wall-clock time from `preset` (null: the dataset's) and evaluated
@@ -176,7 +176,7 @@ datasets:
   scape_remeshed:                # mesh000-mesh050 train (the last 10 held out for validation), mesh052-mesh071 test
     ground_truth: vts
     split: {train: [0, 41], val: [41, 51], test: [51, 71]}
-  # FAUST test shapes meshed three other ways (ground truth carried), matched by the networks trained on
+  # FAUST test shapes meshed five other ways (ground truth carried), matched by the networks trained on
   # faust_remeshed: results/studies/faust_remeshed/remeshing.md
   faust_iso12k:
     path: data/faust
@@ -195,6 +195,18 @@ datasets:
     ground_truth: identity
     models_from: faust_remeshed
     remesh: {target_vertices: 10000, style: anisotropic}
+    split: {test: [80, 86]}
+  faust_marching:
+    path: data/faust
+    ground_truth: identity
+    models_from: faust_remeshed
+    remesh: {target_vertices: 14000, style: marching}
+    split: {test: [80, 86]}
+  faust_shuffled:
+    path: data/faust
+    ground_truth: identity
+    models_from: faust_remeshed
+    remesh: {target_vertices: 5000, style: shuffled}
     split: {test: [80, 86]}
   # cross-dataset settings (F_r -> S_r, S_r -> F_r): the networks of one dataset (its `sub` and `all`
   # models, every seed) evaluated on the other's test pairs; nothing is trained for these two

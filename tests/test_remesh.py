@@ -1,4 +1,4 @@
-"""Tests for surfmnet.geometry.remesh: independent remeshing (isotropic, graded, anisotropic)."""
+"""Tests for surfmnet.geometry.remesh: independent remeshing (isotropic, graded, anisotropic, marching, shuffled)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,11 @@ import trimesh
 
 from surfmnet.geometry.mesh import surface_area
 from surfmnet.geometry.remesh import (
+    MARCHING_CELL,
+    MARCHING_OFFSET,
     is_closed_manifold,
     remesh,
+    shuffle_vertices,
     target_edge_length,
 )
 
@@ -119,3 +122,51 @@ def test_anisotropic_remesh_elongates_triangles_along_the_principal_axis(capsule
 def test_unknown_remesh_style_is_rejected(fine_sphere):
     with pytest.raises(ValueError, match="style"):
         remesh(*fine_sphere, target_vertices=500, style="wobbly")
+
+
+def _capsule_distance(v, half_height=1.0, radius=0.5):
+    """Signed distance to the capsule of ``capsule()`` (axis z, centred), analytic."""
+    z = np.clip(v[:, 2], -half_height, half_height)
+    return np.linalg.norm(v - np.stack([np.zeros_like(z), np.zeros_like(z), z], axis=1), axis=1) - radius
+
+
+def _quality(v, f):
+    e = np.linalg.norm(v[np.roll(f, -1, axis=1)] - v[f], axis=-1)
+    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    return 4.0 * np.sqrt(3.0) * area / (e**2).sum(axis=1)  # 1 for an equilateral triangle
+
+
+def test_marching_remesh_is_a_closed_manifold_on_the_surface_with_slivers(capsule):
+    v0, f0 = capsule
+    assert np.abs(_capsule_distance(v0)).max() < 2e-3  # the fixture is the analytic capsule
+    v, f = remesh(v0, f0, target_vertices=3000, style="marching")
+    assert is_closed_manifold(v, f) and abs(len(v) - 3000) <= 0.1 * 3000, len(v)
+    cell = MARCHING_CELL * target_edge_length(surface_area(v0, f0), len(v))
+    d = _capsule_distance(v)
+    # on the level set MARCHING_OFFSET cells outside, up to the linear interpolation's error
+    assert abs(np.median(d) - MARCHING_OFFSET * cell) < 0.15 * cell, (np.median(d), cell)
+    assert np.abs(d).max() < cell
+    iso = remesh(v0, f0, target_vertices=3000, style="isotropic")
+    # slivers: isotropic remeshing leaves none below quality 0.1 (its worst triangle measured 0.64 here)
+    assert (_quality(v, f) < 0.1).mean() > 0.002 and (_quality(*iso) < 0.1).mean() == 0.0
+
+
+def test_shuffled_remesh_is_the_isotropic_mesh_in_a_seeded_order(fine_sphere):
+    vi, fi = remesh(*fine_sphere, target_vertices=500)
+    vs, fs = remesh(*fine_sphere, target_vertices=500, style="shuffled", seed=1)
+    assert not np.array_equal(vs, vi)
+    # the same points, and the same triangles once each vertex is looked up by its position
+    order_i, order_s = np.lexsort(vi.T), np.lexsort(vs.T)
+    assert np.array_equal(vi[order_i], vs[order_s])
+    to_iso = np.empty(len(vs), dtype=np.int64)
+    to_iso[order_s] = order_i
+    assert {tuple(sorted(t)) for t in to_iso[fs].tolist()} == {tuple(sorted(t)) for t in fi.tolist()}
+    assert np.array_equal(remesh(*fine_sphere, target_vertices=500, style="shuffled", seed=1)[0], vs)
+    assert not np.array_equal(remesh(*fine_sphere, target_vertices=500, style="shuffled", seed=2)[0], vs)
+
+
+def test_shuffle_vertices_keeps_the_triangles():
+    v = np.arange(12, dtype=np.float64).reshape(4, 3)
+    f = np.array([[0, 1, 2], [0, 2, 3]])
+    vs, fs = shuffle_vertices(v, f, seed=0)
+    assert np.array_equal(vs[fs], v[f])  # every triangle has the same corner positions

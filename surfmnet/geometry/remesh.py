@@ -1,4 +1,4 @@
-"""Independent remeshing of a shape (isotropic, graded or anisotropic) with pymeshlab.
+"""Independent remeshing of a shape (isotropic, graded, anisotropic, marching cubes, shuffled) with pymeshlab.
 
 Ground truth is carried through it by :mod:`surfmnet.geometry.transfer`.
 
@@ -18,6 +18,7 @@ logger = logging.getLogger(__name__)
 
 __all__ = [
     "remesh",
+    "shuffle_vertices",
     "target_edge_length",
     "is_closed_manifold",
 ]
@@ -113,10 +114,18 @@ def _largest_component(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray
 #: the shape squeezed by ``ANISOTROPY`` along its principal axis, then stretched back (triangles
 #: elongated ~2:1 along that axis); ``graded``: coarse isotropic remeshing, then the half of the
 #: surface highest along the principal axis remeshed ``GRADED_COARSENING`` times finer (that half
-#: holds ~2.5x as many vertices as the other)
-REMESH_STYLES = ("isotropic", "adaptive", "anisotropic", "graded")
+#: holds ~2.5x as many vertices as the other); ``marching``: marching cubes on the signed distance
+#: sampled on a regular grid (MeshLab's uniform resampling; many slivers, vertices off the input
+#: surface by a fraction of a cell); ``shuffled``: isotropic, then the vertices in a random order
+REMESH_STYLES = ("isotropic", "adaptive", "anisotropic", "graded", "marching", "shuffled")
 ANISOTROPY = 2.0
 GRADED_COARSENING = 2.5
+#: marching cubes' cell / the isotropic edge length of the same vertex count (a marching-cubes surface
+#: holds about 1.26x the vertices of an isotropic one per squared edge)
+MARCHING_CELL = 1.12
+#: the level set extracted, in cells outside the surface: at 0, parts thinner than a cell (fingers)
+#: fall through the grid and leave holes; 0.3 keeps them closed and grows the shape by a third of a cell
+MARCHING_OFFSET = 0.3
 
 
 def _principal_axis(verts: np.ndarray) -> np.ndarray:
@@ -138,6 +147,8 @@ def _remesh_once(verts: np.ndarray, faces: np.ndarray, length: float, iterations
         v, f = _remesh_once(_squeeze(verts, axis, 1.0 / ANISOTROPY), faces, length / np.sqrt(ANISOTROPY),
                             iterations)
         return _squeeze(v, axis, ANISOTROPY), f
+    if style == "marching":
+        return _marching_cubes(verts, faces, MARCHING_CELL * length)
     if style == "graded":
         # the fine length is set so that the total is near the isotropic count; remesh() corrects it
         fine = length / np.sqrt(2.0 / (1.0 + GRADED_COARSENING ** -2))
@@ -150,7 +161,7 @@ def _remesh_once(verts: np.ndarray, faces: np.ndarray, length: float, iterations
     # `selectedonly=True` from a graded remeshing would otherwise leave the next mesh untouched)
     ms.meshing_isotropic_explicit_remeshing(
         iterations=int(iterations),
-        adaptive=style == "adaptive",
+        adaptive=style == "adaptive",  # "shuffled" is isotropic here; remesh() permutes after
         selectedonly=False,
         targetlen=pymeshlab.PureValue(float(length)),
         # reprojection keeps every new vertex on the input surface; carry_correspondence relies on it
@@ -164,6 +175,38 @@ def _remesh_once(verts: np.ndarray, faces: np.ndarray, length: float, iterations
     v = np.ascontiguousarray(m.vertex_matrix(), dtype=np.float64)
     f = np.ascontiguousarray(m.face_matrix(), dtype=np.int64)
     return _largest_component(v, f)
+
+
+def _marching_cubes(verts: np.ndarray, faces: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """Marching cubes (MeshLab's ``generate_resampled_uniform_mesh``) on the signed distance to the
+    surface, sampled in cubes of side ``cell``, at ``MARCHING_OFFSET`` cells outside it."""
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=verts, face_matrix=faces.astype(np.int32)))
+    ms.generate_resampled_uniform_mesh(cellsize=pymeshlab.PureValue(float(cell)),
+                                       offset=pymeshlab.PureValue(float(MARCHING_OFFSET * cell)),
+                                       mergeclosevert=False, discretize=False, multisample=False, absdist=False)
+    ms.meshing_remove_duplicate_vertices()
+    ms.meshing_remove_null_faces()
+    ms.meshing_remove_unreferenced_vertices()
+    m = ms.current_mesh()
+    return _largest_component(np.ascontiguousarray(m.vertex_matrix(), dtype=np.float64),
+                              np.ascontiguousarray(m.face_matrix(), dtype=np.int64))
+
+
+def shuffle_vertices(verts: np.ndarray, faces: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The same mesh with its vertices in a random order (``numpy.random.default_rng(seed)``).
+
+    Returns
+    -------
+    verts : (V, 3) array
+        ``verts[perm]``.
+    faces : (F, 3) int64 array
+        The same triangles on the new indices.
+    """
+    perm = np.random.default_rng(seed).permutation(len(verts))
+    new_index = np.empty(len(verts), dtype=np.int64)
+    new_index[perm] = np.arange(len(verts))
+    return verts[perm], new_index[np.asarray(faces, dtype=np.int64)]
 
 
 def _refine_upper_half(verts: np.ndarray, faces: np.ndarray, length: float, iterations: int) -> tuple[np.ndarray, np.ndarray]:
@@ -214,9 +257,8 @@ def remesh(
     iterations : int, default 10
         Remeshing iterations per try (split / collapse / flip / smooth / reproject).
     seed : int, default 0
-        Accepted for interface stability and recorded in the log; the MeshLab filter
-        has no random component, so the output is a deterministic function of the
-        input and does not depend on it.
+        The vertex order of the ``shuffled`` style; the MeshLab filters have no random
+        component, so every other style's output does not depend on it.
     tol : float, default 0.05
         Relative vertex-count tolerance at which adjustment stops.
     max_tries : int, default 6
@@ -280,5 +322,7 @@ def remesh(
     err, nv, nf = best
     if err > 0.1:
         logger.warning("remesh: %d vertices, %.1f%% off target %d", len(nv), 100 * err, target_vertices)
+    if style == "shuffled":
+        return shuffle_vertices(nv, nf, seed)
     return nv, nf
 

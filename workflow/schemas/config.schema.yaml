@@ -489,12 +489,14 @@ properties:
           properties:
             target_vertices: {type: integer, minimum: 100}
             style:
-              enum: [isotropic, adaptive, anisotropic, graded]
+              enum: [isotropic, adaptive, anisotropic, graded, marching, shuffled]
               default: isotropic
               description: >
                 isotropic (uniform edges), adaptive (MeshLab's curvature-adaptive density),
-                anisotropic (triangles elongated 2:1 along the principal axis) or graded (one half of
-                the surface ~5x denser than the other; surfmnet/geometry/remesh.py)
+                anisotropic (triangles elongated 2:1 along the principal axis), graded (one half of
+                the surface ~5x denser than the other), marching (marching cubes on the signed
+                distance: slivers, vertices off the surface) or shuffled (isotropic, vertices in a
+                random order); surfmnet/geometry/remesh.py
         preset:
           description: training preset for this dataset (overrides train.preset)
           type: string
