@@ -183,30 +183,35 @@ datasets:
     ground_truth: identity
     models_from: faust_remeshed
     remesh: {target_vertices: 12000}
+    preprocess: {geodesics: {radius: 0.05}}
     split: {test: [80, 86]}
   faust_graded:
     path: data/faust
     ground_truth: identity
     models_from: faust_remeshed
     remesh: {target_vertices: 10000, style: graded}
+    preprocess: {geodesics: {radius: 0.05}}
     split: {test: [80, 86]}
   faust_anisotropic:
     path: data/faust
     ground_truth: identity
     models_from: faust_remeshed
     remesh: {target_vertices: 10000, style: anisotropic}
+    preprocess: {geodesics: {radius: 0.05}}
     split: {test: [80, 86]}
   faust_marching:
     path: data/faust
     ground_truth: identity
     models_from: faust_remeshed
     remesh: {target_vertices: 14000, style: marching}
+    preprocess: {geodesics: {radius: 0.05}}
     split: {test: [80, 86]}
   faust_shuffled:
     path: data/faust
     ground_truth: identity
     models_from: faust_remeshed
     remesh: {target_vertices: 5000, style: shuffled}
+    preprocess: {geodesics: {radius: 0.05}}
     split: {test: [80, 86]}
   # cross-dataset settings (F_r -> S_r, S_r -> F_r): the networks of one dataset (its `sub` and `all`
   # models, every seed) evaluated on the other's test pairs; nothing is trained for these two
