@@ -126,6 +126,8 @@ MARCHING_CELL = 1.12
 #: the level set extracted, in cells outside the surface: at 0, parts thinner than a cell (fingers)
 #: fall through the grid and leave holes; 0.3 keeps them closed and grows the shape by a third of a cell
 MARCHING_OFFSET = 0.3
+#: the largest hole of the marching-cubes surface that is closed, in boundary edges
+MARCHING_MAX_HOLE = 200
 
 
 def _principal_axis(verts: np.ndarray) -> np.ndarray:
@@ -187,6 +189,16 @@ def _marching_cubes(verts: np.ndarray, faces: np.ndarray, cell: float) -> tuple[
                                        mergeclosevert=False, discretize=False, multisample=False, absdist=False)
     ms.meshing_remove_duplicate_vertices()
     ms.meshing_remove_null_faces()
+    ms.meshing_remove_unreferenced_vertices()
+    m = ms.current_mesh()
+    v, f = _largest_component(np.ascontiguousarray(m.vertex_matrix(), dtype=np.float64),
+                              np.ascontiguousarray(m.face_matrix(), dtype=np.int64))
+    # the filter leaves a few small holes where the surface is thinner than a cell; close them
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=v, face_matrix=f.astype(np.int32)))
+    ms.meshing_close_holes(maxholesize=MARCHING_MAX_HOLE, newfaceselected=False, selfintersection=False)
+    ms.meshing_repair_non_manifold_edges()
+    ms.meshing_repair_non_manifold_vertices()
     ms.meshing_remove_unreferenced_vertices()
     m = ms.current_mesh()
     return _largest_component(np.ascontiguousarray(m.vertex_matrix(), dtype=np.float64),
