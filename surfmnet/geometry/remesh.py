@@ -130,6 +130,20 @@ MARCHING_OFFSET = 0.3
 MARCHING_MAX_HOLE = 200
 
 
+def _mesh_set(verts: np.ndarray, faces: np.ndarray, **arrays: np.ndarray) -> pymeshlab.MeshSet:
+    """A MeshSet holding one mesh (``arrays``: per-element attributes, e.g. ``f_scalar_array``)."""
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=verts, face_matrix=faces.astype(np.int32), **arrays))
+    return ms
+
+
+def _largest_of(ms: pymeshlab.MeshSet) -> tuple[np.ndarray, np.ndarray]:
+    """The largest connected component of a MeshSet's current mesh, as (float64, int64) arrays."""
+    m = ms.current_mesh()
+    return _largest_component(np.ascontiguousarray(m.vertex_matrix(), dtype=np.float64),
+                              np.ascontiguousarray(m.face_matrix(), dtype=np.int64))
+
+
 def _principal_axis(verts: np.ndarray) -> np.ndarray:
     centred = verts - verts.mean(axis=0)
     return np.linalg.eigh(centred.T @ centred)[1][:, -1]
@@ -156,8 +170,7 @@ def _remesh_once(verts: np.ndarray, faces: np.ndarray, length: float, iterations
         fine = length / np.sqrt(2.0 / (1.0 + GRADED_COARSENING ** -2))
         v, f = _remesh_once(verts, faces, fine * GRADED_COARSENING, iterations)
         return _refine_upper_half(v, f, fine, iterations)
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=verts, face_matrix=faces.astype(np.int32)))
+    ms = _mesh_set(verts, faces)
     ms.meshing_remove_unreferenced_vertices()
     # every parameter is passed: pymeshlab keeps a filter's last values between calls (a
     # `selectedonly=True` from a graded remeshing would otherwise leave the next mesh untouched)
@@ -173,36 +186,26 @@ def _remesh_once(verts: np.ndarray, faces: np.ndarray, length: float, iterations
     ms.meshing_remove_null_faces()
     ms.meshing_remove_duplicate_faces()
     ms.meshing_remove_unreferenced_vertices()
-    m = ms.current_mesh()
-    v = np.ascontiguousarray(m.vertex_matrix(), dtype=np.float64)
-    f = np.ascontiguousarray(m.face_matrix(), dtype=np.int64)
-    return _largest_component(v, f)
+    return _largest_of(ms)
 
 
 def _marching_cubes(verts: np.ndarray, faces: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
     """Marching cubes (MeshLab's ``generate_resampled_uniform_mesh``) on the signed distance to the
     surface, sampled in cubes of side ``cell``, at ``MARCHING_OFFSET`` cells outside it."""
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=verts, face_matrix=faces.astype(np.int32)))
+    ms = _mesh_set(verts, faces)
     ms.generate_resampled_uniform_mesh(cellsize=pymeshlab.PureValue(float(cell)),
                                        offset=pymeshlab.PureValue(float(MARCHING_OFFSET * cell)),
                                        mergeclosevert=False, discretize=False, multisample=False, absdist=False)
     ms.meshing_remove_duplicate_vertices()
     ms.meshing_remove_null_faces()
     ms.meshing_remove_unreferenced_vertices()
-    m = ms.current_mesh()
-    v, f = _largest_component(np.ascontiguousarray(m.vertex_matrix(), dtype=np.float64),
-                              np.ascontiguousarray(m.face_matrix(), dtype=np.int64))
     # the filter leaves a few small holes where the surface is thinner than a cell; close them
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=v, face_matrix=f.astype(np.int32)))
+    ms = _mesh_set(*_largest_of(ms))
     ms.meshing_close_holes(maxholesize=MARCHING_MAX_HOLE, newfaceselected=False, selfintersection=False)
     ms.meshing_repair_non_manifold_edges()
     ms.meshing_repair_non_manifold_vertices()
     ms.meshing_remove_unreferenced_vertices()
-    m = ms.current_mesh()
-    return _largest_component(np.ascontiguousarray(m.vertex_matrix(), dtype=np.float64),
-                              np.ascontiguousarray(m.face_matrix(), dtype=np.int64))
+    return _largest_of(ms)
 
 
 def shuffle_vertices(verts: np.ndarray, faces: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -226,17 +229,13 @@ def _refine_upper_half(verts: np.ndarray, faces: np.ndarray, length: float, iter
     axis of a mesh remeshed at ``GRADED_COARSENING * length``."""
     height = verts @ _principal_axis(verts)
     upper = height[faces].mean(axis=1) > np.median(height)
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=verts, face_matrix=faces.astype(np.int32),
-                               f_scalar_array=upper.astype(np.float64)))
+    ms = _mesh_set(verts, faces, f_scalar_array=upper.astype(np.float64))
     ms.compute_selection_by_condition_per_face(condselect="fq > 0.5")
     ms.meshing_isotropic_explicit_remeshing(iterations=int(iterations), selectedonly=True, adaptive=False,
                                             targetlen=pymeshlab.PureValue(float(length)), reprojectflag=True,
                                             checksurfdist=True)
     ms.meshing_remove_unreferenced_vertices()
-    m = ms.current_mesh()
-    return _largest_component(np.ascontiguousarray(m.vertex_matrix(), dtype=np.float64),
-                              np.ascontiguousarray(m.face_matrix(), dtype=np.int64))
+    return _largest_of(ms)
 
 
 def remesh(
