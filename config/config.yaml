@@ -178,7 +178,7 @@ datasets:
     split: {train: [0, 41], val: [41, 51], test: [51, 71]}
   # FAUST test shapes meshed five other ways (ground truth carried), matched by the networks trained on
   # faust_remeshed: results/studies/faust_remeshed/remeshing.md
-  faust_iso12k:
+  faust_iso12k: &faust_meshed_otherwise
     path: data/faust
     ground_truth: identity
     models_from: faust_remeshed
@@ -186,33 +186,17 @@ datasets:
     preprocess: {geodesics: {radius: 0.05}}
     split: {test: [80, 86]}
   faust_graded:
-    path: data/faust
-    ground_truth: identity
-    models_from: faust_remeshed
+    <<: *faust_meshed_otherwise
     remesh: {target_vertices: 10000, style: graded}
-    preprocess: {geodesics: {radius: 0.05}}
-    split: {test: [80, 86]}
   faust_anisotropic:
-    path: data/faust
-    ground_truth: identity
-    models_from: faust_remeshed
+    <<: *faust_meshed_otherwise
     remesh: {target_vertices: 10000, style: anisotropic}
-    preprocess: {geodesics: {radius: 0.05}}
-    split: {test: [80, 86]}
   faust_marching:
-    path: data/faust
-    ground_truth: identity
-    models_from: faust_remeshed
+    <<: *faust_meshed_otherwise
     remesh: {target_vertices: 14000, style: marching}
-    preprocess: {geodesics: {radius: 0.05}}
-    split: {test: [80, 86]}
   faust_shuffled:
-    path: data/faust
-    ground_truth: identity
-    models_from: faust_remeshed
+    <<: *faust_meshed_otherwise
     remesh: {target_vertices: 5000, style: shuffled}
-    preprocess: {geodesics: {radius: 0.05}}
-    split: {test: [80, 86]}
   # cross-dataset settings (F_r -> S_r, S_r -> F_r): the networks of one dataset (its `sub` and `all`
   # models, every seed) evaluated on the other's test pairs; nothing is trained for these two
   scape_from_faust:
