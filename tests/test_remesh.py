@@ -10,6 +10,7 @@ from surfmnet.geometry.mesh import surface_area
 from surfmnet.geometry.remesh import (
     MARCHING_CELL,
     MARCHING_OFFSET,
+    close_small_holes,
     is_closed_manifold,
     remesh,
     shuffle_vertices,
@@ -170,3 +171,27 @@ def test_shuffle_vertices_keeps_the_triangles():
     f = np.array([[0, 1, 2], [0, 2, 3]])
     vs, fs = shuffle_vertices(v, f, seed=0)
     assert np.array_equal(vs[fs], v[f])  # every triangle has the same corner positions
+
+
+def _boundary_edge_count(f):
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    return int((np.unique(e, axis=0, return_counts=True)[1] == 1).sum())
+
+
+def _punched(v, f, centre, radius):
+    """The mesh without the faces whose centroid lies within ``radius`` of ``centre``."""
+    keep = np.linalg.norm(v[f].mean(axis=1) - centre, axis=1) > radius
+    return v, f[keep]
+
+
+def test_close_small_holes_closes_small_holes_and_leaves_large_ones(capsule):
+    v0, f0 = capsule
+    v, f = _punched(v0, f0, v0[np.argmax(v0[:, 0])], 0.08)  # a small hole on the side
+    small = _boundary_edge_count(f)
+    assert 3 <= small <= 40 and not is_closed_manifold(v, f)
+    vc, fc = close_small_holes(v, f, max_hole=small + 1)
+    assert is_closed_manifold(vc, fc) and _boundary_edge_count(fc) == 0
+    assert abs(surface_area(vc, fc) / surface_area(v0, f0) - 1.0) < 0.01  # the hole's patch is nearly flat
+    # a hole of max_hole boundary edges or more is left open
+    vo, fo = close_small_holes(v, f, max_hole=small)
+    assert _boundary_edge_count(fo) == small and not is_closed_manifold(vo, fo)

@@ -126,7 +126,7 @@ MARCHING_CELL = 1.12
 #: the level set extracted, in cells outside the surface: at 0, parts thinner than a cell (fingers)
 #: fall through the grid and leave holes; 0.3 keeps them closed and grows the shape by a third of a cell
 MARCHING_OFFSET = 0.3
-#: the largest hole of the marching-cubes surface that is closed, in boundary edges
+#: holes of the marching-cubes surface with fewer boundary edges than this are closed
 MARCHING_MAX_HOLE = 200
 
 
@@ -200,8 +200,20 @@ def _marching_cubes(verts: np.ndarray, faces: np.ndarray, cell: float) -> tuple[
     ms.meshing_remove_null_faces()
     ms.meshing_remove_unreferenced_vertices()
     # the filter leaves a few small holes where the surface is thinner than a cell; close them
-    ms = _mesh_set(*_largest_of(ms))
-    ms.meshing_close_holes(maxholesize=MARCHING_MAX_HOLE, newfaceselected=False, selfintersection=False)
+    return close_small_holes(*_largest_of(ms), max_hole=MARCHING_MAX_HOLE)
+
+
+def close_small_holes(verts: np.ndarray, faces: np.ndarray, max_hole: int) -> tuple[np.ndarray, np.ndarray]:
+    """Close every hole of fewer than ``max_hole`` boundary edges (MeshLab's hole filling), repair
+    non-manifold edges and vertices, and keep the largest component; larger holes stay open.
+
+    Returns
+    -------
+    verts : (V', 3) float64 array
+    faces : (F', 3) int64 array
+    """
+    ms = _mesh_set(verts, faces)
+    ms.meshing_close_holes(maxholesize=int(max_hole), newfaceselected=False, selfintersection=False)
     ms.meshing_repair_non_manifold_edges()
     ms.meshing_repair_non_manifold_vertices()
     ms.meshing_remove_unreferenced_vertices()
