@@ -8,6 +8,7 @@ from conftest import write_off
 from surfmnet.errors import InputError
 from surfmnet.geometry.mesh import (
     find_mesh_files,
+    genus,
     load_mesh,
     nonmanifold_problem,
     normalise,
@@ -164,3 +165,14 @@ def test_find_mesh_files(tmp_path, good_mesh):
     (tmp_path / "off" / "notes.txt").write_text("x")
     assert list(find_mesh_files(tmp_path)) == ["a", "b"]
     assert find_mesh_files(tmp_path / "missing") == {}
+
+
+def test_genus_of_sphere_torus_and_an_open_surface():
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    torus = trimesh.creation.torus(major_radius=1.0, minor_radius=0.3, major_sections=32, minor_sections=16)
+    assert trimesh.Trimesh(torus.vertices, torus.faces).euler_number == 0  # trimesh's own count agrees
+    assert genus(sphere.faces) == 0
+    assert genus(torus.faces) == 1
+    assert genus(np.random.default_rng(0).permutation(len(torus.vertices))[torus.faces]) == 1  # vertex order
+    with pytest.raises(ValueError, match="odd"):
+        genus(sphere.faces[1:])  # one face removed: a disc, Euler characteristic 1

@@ -137,9 +137,33 @@ def test_remeshing_report_compares_the_pairs_both_datasets_hold(tmp_path):
     assert rows[0]["n_pairs"] == 2 and rows[0]["reference"] == pytest.approx(0.03)
     assert rows[0]["ratio"] == pytest.approx(1.5)
     assert "graded remeshing" in (tmp_path / "r.md").read_text()
+    assert rows[0]["genus"] == ""  # no meshes given
     with pytest.raises(ValueError, match="no test pair in common"):
         remeshing_report(tmp_path / "r2.md", tmp_path / "r2.csv", {"m": reference},
                          {"v": {"m": _pairs_eval(tmp_path, "other", {("x", "y"): 0.1})}}, "d")
+
+
+def test_remeshing_report_gives_the_genus_of_each_dataset_s_meshes(tmp_path):
+    import trimesh
+
+    from surfmnet.cache import FORMAT_VERSION, write_h5
+    from surfmnet.evaluation.studies import remeshing_report
+
+    def cached(name, mesh):
+        path = tmp_path / f"{name}.h5"
+        write_h5(path, {"faces": np.asarray(mesh.faces)}, {"format_version": FORMAT_VERSION})
+        return path
+
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    torus = trimesh.creation.torus(major_radius=1.0, minor_radius=0.3)
+    reference = _pairs_eval(tmp_path, "ref", {("a", "b"): 0.02})
+    variant = _pairs_eval(tmp_path, "var", {("a", "b"): 0.08})
+    rows = remeshing_report(tmp_path / "r.md", tmp_path / "r.csv", {"m": reference}, {"v": {"m": variant}}, "d",
+                            meshes={"d": [cached("a", sphere), cached("b", sphere)],
+                                    "v": [cached("va", sphere), cached("vb", torus)]})
+    assert rows[0]["genus"] == "0-1"
+    text = (tmp_path / "r.md").read_text()
+    assert "(0 on d)" in text and "| 4.00 | 0-1 |" in text
 
 
 def test_training_report_ranks_variants_by_their_final_model_and_reads_steps_from_the_log(tmp_path):

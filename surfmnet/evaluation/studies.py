@@ -17,7 +17,9 @@ from typing import Any
 import numpy as np
 
 from surfmnet.atomic import atomic_path
+from surfmnet.cache import read_h5
 from surfmnet.evaluation.metrics import summarise_errors
+from surfmnet.geometry.mesh import genus
 
 logger = logging.getLogger(__name__)
 
@@ -389,15 +391,26 @@ def _pair_means(eval_dir: str | os.PathLike) -> dict[tuple[str, str], float]:
         return {(r["source"], r["target"]): float(r["mean"]) for r in csv.DictReader(fh) if r.get("mean")}
 
 
+def _genus_range(caches: Sequence[str | os.PathLike]) -> str:
+    """The genus of each cached mesh, as ``"g"`` or ``"g_min-g_max"``."""
+    values = [genus(read_h5(c, ["faces"])[0]["faces"]) for c in caches]
+    low, high = min(values), max(values)
+    return f"{low}" if low == high else f"{low}-{high}"
+
+
 def remeshing_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, reference: Mapping[str, str | os.PathLike],
                      variants: Mapping[str, Mapping[str, str | os.PathLike]], dataset: str,
-                     descriptions: Mapping[str, str] | None = None) -> list[dict[str, Any]]:
+                     descriptions: Mapping[str, str] | None = None,
+                     meshes: Mapping[str, Sequence[str | os.PathLike]] | None = None) -> list[dict[str, Any]]:
     """Each method's error on differently meshed copies of ``dataset``'s test shapes, against its
     error on ``dataset`` itself on the same pairs (pairs are matched by shape names).
 
     ``reference``: method -> eval folder on ``dataset``; ``variants``: variant dataset -> method ->
-    eval folder. Writes a markdown table (x 1e-3, and the ratio to the reference) and a CSV.
+    eval folder; ``meshes``: dataset (``dataset`` and each variant) -> its test shapes' caches, whose
+    genus the table reports (a meshing that joins parts changes it). Writes a markdown table
+    (x 1e-3, and the ratio to the reference) and a CSV.
     """
+    genera = {d: _genus_range(c) for d, c in (meshes or {}).items()}
     rows = []
     for variant, folders in variants.items():
         for method, folder in folders.items():
@@ -408,19 +421,23 @@ def remeshing_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, refe
             mean_variant = float(np.mean([ours[p] for p in common]))
             mean_reference = float(np.mean([ref[p] for p in common]))
             rows.append({"variant": variant, "method": method, "n_pairs": len(common), "reference": mean_reference,
-                         "remeshed": mean_variant, "ratio": mean_variant / mean_reference})
+                         "remeshed": mean_variant, "ratio": mean_variant / mean_reference,
+                         "genus": genera.get(variant, "")})
     with atomic_path(out_csv) as tmp, open(tmp, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=["variant", "method", "n_pairs", "reference", "remeshed", "ratio"])
+        writer = csv.DictWriter(fh, fieldnames=["variant", "method", "n_pairs", "reference", "remeshed", "ratio",
+                                                "genus"])
         writer.writeheader()
         writer.writerows(rows)
     lines = [f"# Robustness to meshing: networks trained on {dataset}", "",
              f"Mean geodesic error (x 1e-3) on the same pairs of shapes, meshed as in {dataset} and otherwise; "
-             "ratio = remeshed / reference.", "",
-             "| meshing | method | pairs | on " + dataset + " | remeshed | ratio |", "|---|---|---:|---:|---:|---:|"]
+             "ratio = remeshed / reference; genus: of the remeshed test meshes"
+             + (f" ({genera[dataset]} on {dataset})" if dataset in genera else "") + ".", "",
+             "| meshing | method | pairs | on " + dataset + " | remeshed | ratio | genus |",
+             "|---|---|---:|---:|---:|---:|---:|"]
     for r in rows:
         what = (descriptions or {}).get(r["variant"], r["variant"])
         lines.append(f"| {r['variant']} ({what}) | {r['method']} | {r['n_pairs']} | {1e3 * r['reference']:.1f} "
-                     f"| {1e3 * r['remeshed']:.1f} | {r['ratio']:.2f} |")
+                     f"| {1e3 * r['remeshed']:.1f} | {r['ratio']:.2f} | {r['genus']} |")
     with atomic_path(out_md) as tmp:
         Path(tmp).write_text("\n".join(lines) + "\n")
     return rows

@@ -188,6 +188,17 @@ def count_components(n_verts: int, faces: np.ndarray) -> int:
     return len(np.unique(face_components(faces, n_verts)))
 
 
+def genus(faces: np.ndarray) -> int:
+    """Genus of a closed orientable surface of one component, from its Euler characteristic
+    ``V - E + F = 2 - 2 g`` (V: referenced vertices, E: distinct edges). faces (F, 3) int."""
+    f = np.asarray(faces, dtype=np.int64)
+    n_edges = len(np.unique(np.sort(half_edges(f), axis=1), axis=0))
+    euler = len(np.unique(f)) - n_edges + len(f)
+    if euler % 2:
+        raise ValueError(f"Euler characteristic {euler} is odd: not a closed orientable surface")
+    return (2 - euler) // 2
+
+
 def nonmanifold_edges(faces: np.ndarray) -> np.ndarray:
     """Edges (as sorted vertex pairs) shared by more than two faces. -> (E', 2) int64."""
     edges = np.sort(half_edges(faces), axis=1)

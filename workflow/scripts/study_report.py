@@ -25,7 +25,7 @@ elif snakemake.rule == "remeshing_study":
     n = len(p.names)
     variants = {d: dict(zip(p.names, snakemake.input.variants[i * n:(i + 1) * n])) for i, d in enumerate(p.variants)}
     run_rule(snakemake, remeshing_report, out.md, out.csv, dict(zip(p.names, snakemake.input.reference)), variants,
-             dataset, descriptions=p.remesh)
+             dataset, descriptions=p.remesh, meshes=p.meshes)
 elif snakemake.rule == "protocol_study":
     run_rule(snakemake, protocol_report, out.md, out.csv, dict(zip(p.names, snakemake.input.ours)),
              dict(zip(p.names, snakemake.input.ordered)), dataset, published=field_results(dataset))
