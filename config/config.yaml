@@ -44,6 +44,9 @@ presets:
   cpu: &cpu {batch_size: 4, n_steps: 8000, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 500,
           enabled: [true, true, true, false], e3_evals: normalised, weights: [1.0e+3, 1.0e+3, 1.0e+3, 1.0e+5],
           zero_init: true, activation: relu_bn, n_blocks: 3, precision: auto}
+  # cpu_cosine_4000: the cpu preset in half the steps, the learning rate decayed (the schedule study's
+  # `cosine_4000` variant); the preset of the faust (7k) and scape_remeshed datasets
+  cpu_cosine_4000: {<<: *cpu, n_steps: 4000, lr_schedule: cosine, warmup_steps: 200}
   # cpu_paper: the cpu schedule with the paper's reading of the loss (the `model` section); the base of
   # the training study's variants
   cpu_paper: {batch_size: 4, n_steps: 1000, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 100}
@@ -164,6 +167,7 @@ datasets:
   # validation: the studies select on their pairs; the final `sub` models train on train + val
   faust:
     ground_truth: identity
+    preset: cpu_cosine_4000
     split: {train: [0, 70], val: [70, 80], test: [80, 100]}
   faust_remeshed:
     ground_truth: vts
@@ -175,6 +179,7 @@ datasets:
     split: {train: [0, 70], val: [70, 80], test: [80, 100]}
   scape_remeshed:                # mesh000-mesh050 train (the last 10 held out for validation), mesh052-mesh071 test
     ground_truth: vts
+    preset: cpu_cosine_4000
     split: {train: [0, 41], val: [41, 51], test: [51, 71]}
   # FAUST test shapes meshed five other ways (ground truth carried), matched by the networks trained on
   # faust_remeshed: results/studies/faust_remeshed/remeshing.md
