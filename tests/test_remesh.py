@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from surfmnet.geometry.mesh import surface_area
+from surfmnet.geometry.mesh import half_edges, surface_area
 from surfmnet.geometry.remesh import (
     MARCHING_CELL,
     MARCHING_OFFSET,
@@ -174,8 +174,7 @@ def test_shuffle_vertices_keeps_the_triangles():
 
 
 def _boundary_edge_count(f):
-    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    return int((np.unique(e, axis=0, return_counts=True)[1] == 1).sum())
+    return int((np.unique(np.sort(half_edges(f), axis=1), axis=0, return_counts=True)[1] == 1).sum())
 
 
 def _punched(v, f, centre, radius):

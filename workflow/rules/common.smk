@@ -221,6 +221,12 @@ def cache_files(dataset, shapes):
     return [f"results/cache/{dataset}/{s}.h5" for s in shapes]
 
 
+def remeshing_meshes(wildcards):
+    """The remeshing study's dataset and each of its meshings -> their evaluated shapes' caches."""
+    names = [wildcards.dataset, *config["studies"]["remeshing"]["datasets"]]
+    return {d: cache_files(d, evaluated_shapes(DATASETS[d])) for d in names}
+
+
 def dijkstra_files(dataset, shapes):
     return [f"results/geodesics_dijkstra/{dataset}/{s}.h5" for s in shapes]
 

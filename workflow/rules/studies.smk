@@ -324,11 +324,7 @@ rule remeshing_study:
             for d in config["studies"]["remeshing"]["datasets"]
             for m in config["studies"]["remeshing"]["methods"]
         ],
-        meshes=lambda w: [
-            c
-            for d in [w.dataset, *config["studies"]["remeshing"]["datasets"]]
-            for c in cache_files(d, evaluated_shapes(DATASETS[d]))
-        ],
+        meshes=lambda w: [c for caches in remeshing_meshes(w).values() for c in caches],
     output:
         md="results/studies/{dataset}/remeshing.md",
         csv="results/studies/{dataset}/remeshing.csv",
@@ -340,10 +336,7 @@ rule remeshing_study:
         code=code("study_report"),
         names=config["studies"]["remeshing"]["methods"],
         variants=config["studies"]["remeshing"]["datasets"],
-        meshes=lambda w: {
-            d: cache_files(d, evaluated_shapes(DATASETS[d]))
-            for d in [w.dataset, *config["studies"]["remeshing"]["datasets"]]
-        },
+        meshes=remeshing_meshes,
         remesh=lambda w: {
             d: f"{DATASETS[d].remesh_style} remeshing to {DATASETS[d].remesh_target} vertices"
             for d in config["studies"]["remeshing"]["datasets"]
