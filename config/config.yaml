@@ -140,8 +140,12 @@ studies:
     preset: null
     snapshot_every: 2000
     variants:
-      as_preset: {monitor_every: 250}                      # as is; logs the validation loss (never stops early)
-      cosine_4000: {n_steps: 4000, lr_schedule: cosine, warmup_steps: 200}
+      as_preset: &as_preset {monitor_every: 250}           # as is; logs the validation loss (never stops early)
+      cosine_4000: &cosine_4000 {n_steps: 4000, lr_schedule: cosine, warmup_steps: 200, monitor_every: 250}
+      as_preset_seed1: {<<: *as_preset, seed: 1}           # the two candidates for the preset, over two more seeds
+      as_preset_seed2: {<<: *as_preset, seed: 2}
+      cosine_4000_seed1: {<<: *cosine_4000, seed: 1}
+      cosine_4000_seed2: {<<: *cosine_4000, seed: 2}
       cosine_2000: {n_steps: 2000, lr_schedule: cosine, warmup_steps: 100}
       cosine_4000_500_samples: {n_steps: 4000, lr_schedule: cosine, warmup_steps: 200, n_samples: 500}
   # results/studies/<d>/diffusion.md: DiffusionNet variants (over `diffusion.model` and `diffusion.preset`),

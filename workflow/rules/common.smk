@@ -164,11 +164,11 @@ def operator_input(wildcards):
     return operator_files(wildcards.dataset, dataset_of(wildcards).test)
 
 
-def run_spec(wildcards, chosen=None, overrides=None, diffusion=False):
+def run_spec(wildcards, chosen=None, overrides=None, diffusion=False, seed=None):
     """The run record (surfmnet.specs.RunSpec) of a training of the wildcards' dataset: the `model` section
     (diffusion: with `diffusion.model` over it), the preset `chosen` (default: the dataset's; diffusion:
-    `diffusion.preset`) over that, a study variant's `overrides` last; seeded by the `seed` wildcard (studies:
-    the first of `train.seeds`)."""
+    `diffusion.preset`) over that, a study variant's `overrides` last; seeded by ``seed``, else the `seed`
+    wildcard (studies: the first of `train.seeds`)."""
     if diffusion:
         model, descriptor = diffusion_fields(config), config["diffusion"]["descriptor"]
         chosen = chosen or diffusion_preset()
@@ -179,7 +179,7 @@ def run_spec(wildcards, chosen=None, overrides=None, diffusion=False):
         model,
         chosen,
         overrides,
-        seed=int(getattr(wildcards, "seed", STUDY_SEED)),
+        seed=int(getattr(wildcards, "seed", STUDY_SEED)) if seed is None else seed,
         descriptor=descriptor,
         device=config["train"]["device"],
     )
@@ -193,12 +193,14 @@ def diffusion_run(wildcards):
 
 def variant_run(wildcards):
     """A study variant's run record: the study's preset with the variant's overrides (the diffusion study:
-    over the DiffusionNet methods' fields)."""
+    over the DiffusionNet methods' fields), seeded by the variant's `seed` if it sets one."""
+    overrides = study_overrides(wildcards.study, wildcards.variant)
     return run_spec(
         wildcards,
         study_preset(wildcards),
-        study_overrides(wildcards.study, wildcards.variant),
+        overrides,
         diffusion=wildcards.study == "diffusion",
+        seed=overrides.pop("seed", None),
     )
 
 

@@ -197,6 +197,13 @@ $defs:
     type: object
     allOf: [{$ref: "#/$defs/model"}, {$ref: "#/$defs/schedule"}]
     unevaluatedProperties: false
+  variant:
+    # a study variant: overrides, and optionally its own seed (the same variant over several seeds)
+    type: object
+    allOf: [{$ref: "#/$defs/model"}, {$ref: "#/$defs/schedule"}]
+    properties:
+      seed: {type: integer, minimum: 0, description: "the variant's training seed (default: the first of train.seeds)"}
+    unevaluatedProperties: false
 properties:
   default_datasets:
     description: datasets `snakemake --cores 2` (no target) builds results/<d> for
@@ -428,7 +435,7 @@ properties:
             description: name -> overrides of model and schedule fields (the preset is `studies.training.preset`)
             type: object
             default: {}
-            additionalProperties: {$ref: "#/$defs/overrides"}
+            additionalProperties: {$ref: "#/$defs/variant"}
           preset: {type: [string, "null"], default: null, description: "base schedule (null: the dataset's)"}
       schedule:
         description: >-
@@ -443,7 +450,7 @@ properties:
             description: name -> overrides of model and schedule fields (the preset is `studies.schedule.preset`)
             type: object
             default: {}
-            additionalProperties: {$ref: "#/$defs/overrides"}
+            additionalProperties: {$ref: "#/$defs/variant"}
           preset: {type: [string, "null"], default: null, description: "base schedule (null: the dataset's)"}
       diffusion:
         description: >-
@@ -460,7 +467,7 @@ properties:
             description: name -> overrides of model and schedule fields
             type: object
             default: {}
-            additionalProperties: {$ref: "#/$defs/overrides"}
+            additionalProperties: {$ref: "#/$defs/variant"}
   datasets:
     type: object
     default: {}
