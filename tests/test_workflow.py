@@ -281,9 +281,9 @@ def test_studies_run_on_synthetic_data(tmp_path):
                          "texture": {"n_pairs": 1, "methods": ["surfmnet_sub", "surfmnet_all_zo"]}}
     config["studies"]["training"] = {"seconds": 3, "n_pairs": 1, "snapshots": 2, "preset": None,
                                      "variants": {"plain": {}, "identity_start": {"zero_init": True}}}
+    cosine = {"n_steps": 10, "lr_schedule": "cosine", "warmup_steps": 2, "monitor_every": 5}
     config["studies"]["schedule"] = {"preset": None, "snapshot_every": 5, "variants": {
-        "as_preset": {}, "cosine_monitored": {"n_steps": 10, "lr_schedule": "cosine", "warmup_steps": 2,
-                                              "monitor_every": 5}}}
+        "as_preset": {}, "cosine_monitored": cosine, "cosine_monitored_seed1": {**cosine, "seed": 1}}}
     config["studies"]["diffusion"] = {"n_steps": 4, "snapshot_every": 2, "variants": {
         "as_default": {}, "dropout_resolvent": {"dropout": 0.5, "fmap_mask": "resolvent"}}}
     config["presets"]["smoke"]["n_steps"] = 15
@@ -314,7 +314,14 @@ def test_studies_run_on_synthetic_data(tmp_path):
     schedule = (studies / "schedule.md").read_text()
     assert "# Schedule study: synthetic" in schedule and "each variant's own steps" in schedule
     rows = {r["variant"]: r for r in csv.DictReader(open(studies / "schedule.csv"))}
-    assert set(rows) == {"as_preset", "cosine_monitored"} and rows["as_preset"]["steps"] == "15"
+    assert set(rows) == {"as_preset", "cosine_monitored", "cosine_monitored_seed1"}
+    assert rows["as_preset"]["steps"] == "15"
+    # a variant's own seed trains it; the two seeds of one variant are summarised together
+    from surfmnet.methods.checkpoint import load_checkpoint
+
+    seeds = [load_checkpoint(studies / "schedule" / v / "model.pt")["train_config"]["seed"]
+             for v in ("cosine_monitored", "cosine_monitored_seed1")]
+    assert seeds == [0, 1] and "| `cosine_monitored` | 0, 1 | **" in schedule
     assert rows["cosine_monitored"]["steps"] == "10" and int(rows["cosine_monitored"]["model_step"]) in (5, 10)
     steps = [p["step"] for p in json.loads((studies / "schedule" / "as_preset" / "curve.json").read_text())]
     assert steps == [5, 10, 15]
@@ -328,8 +335,6 @@ def test_studies_run_on_synthetic_data(tmp_path):
     assert set(rows) == {"as_default", "dropout_resolvent"} and {r["steps"] for r in rows.values()} == {"4"}
     steps = [p["step"] for p in json.loads((studies / "diffusion" / "dropout_resolvent" / "curve.json").read_text())]
     assert steps == [2, 4]
-    from surfmnet.methods.checkpoint import load_checkpoint
-
     trained = load_checkpoint(studies / "diffusion" / "dropout_resolvent" / "model.pt")["model_config"]
     assert (trained["backbone"], trained["dropout"], trained["fmap_mask"]) == ("diffusion", 0.5, "resolvent")
 

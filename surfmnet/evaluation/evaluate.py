@@ -144,9 +144,8 @@ def _pairs_by_target(pairs: Iterable[tuple[str, str]]) -> list[tuple[str, str]]:
 
 def single_threaded_blas(fn):
     """Run ``fn`` with numpy's BLAS on one thread. The evaluation's heavy products run in torch;
-    numpy's BLAS threads busy-wait after each of its small calls and take the cores from torch's:
-    on 2 cores, ICP ran 4x and map extraction 2x slower with both at 2 threads
-    (``docs/design/evaluation_evaluate.md``)."""
+    numpy's BLAS threads busy-wait after each of its small calls and take the cores from torch's
+    (measured in ``docs/design/evaluation_evaluate.md``)."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):

@@ -284,17 +284,61 @@ def texture_pictures(out_dir: str | os.PathLike, cache_paths: Mapping[str, str |
     return written
 
 
+def seed_groups(rows: Sequence[Mapping[str, Any]], overrides: Mapping[str, Mapping[str, Any]],
+                default_seed: int = 0) -> list[dict[str, Any]]:
+    """Study variants that differ only in their ``seed`` override, grouped: per group, the seeds, and the mean
+    and sample standard deviation over seeds of the final model's mean error and of the error at every step
+    all its curves share. Groups of one variant are left out; a group is named by its first variant."""
+    groups: dict[str, list[Mapping[str, Any]]] = {}
+    for r in rows:
+        fields = {k: v for k, v in overrides.get(r["variant"], {}).items() if k != "seed"}
+        groups.setdefault(json.dumps(fields, sort_keys=True), []).append(r)
+    out = []
+    for members in groups.values():
+        if len(members) < 2:
+            continue
+        finals = np.array([m["mean"] for m in members])
+        by_step = [{p["step"]: p["mean"] for p in m["curve"][:-1]} for m in members]
+        shared = sorted(set.intersection(*(set(b) for b in by_step)))
+        out.append({"variant": members[0]["variant"], "variants": [m["variant"] for m in members],
+                    "seeds": [int(overrides.get(m["variant"], {}).get("seed", default_seed)) for m in members],
+                    "mean": float(finals.mean()), "std": float(finals.std(ddof=1)),
+                    "at_step": {k: (float(np.mean([b[k] for b in by_step])), float(np.std([b[k] for b in by_step],
+                                                                                          ddof=1)))
+                                for k in shared}})
+    return out
+
+
+def _seed_lines(groups: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The over-seeds table of :func:`seed_groups` (markdown lines; none without groups)."""
+    if not groups:
+        return []
+    steps = sorted(set().union(*(g["at_step"] for g in groups)))
+    lines = ["", "Over seeds (variants that differ only in `seed`): mean ± standard deviation over seeds of each "
+             "seed's mean error (x 1e-3), of the final model and at each snapshot step.", "",
+             "| variant | seeds | final model | " + " | ".join(f"at {k}" for k in steps) + " |",
+             "|---|---|---|" + "---|" * len(steps)]
+    for g in groups:
+        cells = [f"{1e3 * g['at_step'][k][0]:.1f} ± {1e3 * g['at_step'][k][1]:.1f}" if k in g["at_step"] else ""
+                 for k in steps]
+        lines.append(f"| `{g['variant']}` | {', '.join(map(str, g['seeds']))} | **{1e3 * g['mean']:.1f} ± "
+                     f"{1e3 * g['std']:.1f}** | " + " | ".join(cells) + " |")
+    return lines
+
+
 def training_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, out_png: str | os.PathLike,
                     curves: Mapping[str, str | os.PathLike], overrides: Mapping[str, Mapping[str, Any]],
                     train_logs: Mapping[str, str | os.PathLike], dataset: str, schedule: str = "",
-                    study: str = "training") -> list[dict[str, Any]]:
+                    study: str = "training", seed: int = 0) -> list[dict[str, Any]]:
     """The training study (every variant under one wall-clock budget), the schedule study (each
     variant's own steps) or the diffusion study (DiffusionNet variants at equal steps): each variant's
-    final error, its steps and time, and its curve.
+    final error, its steps and time, and its curve; variants that differ only in their seed are also
+    summarised over seeds (:func:`seed_groups`).
 
     ``curves``: variant -> JSON of :func:`evaluate_snapshots`; ``overrides``: what each variant changes;
-    ``train_logs``: variant -> training CSV (steps and seconds per step). The final model's step
-    (``model_step``) is below the steps run when early stopping kept an earlier checkpoint.
+    ``train_logs``: variant -> training CSV (steps and seconds per step); ``seed``: the seed of a variant
+    without a ``seed`` override. The final model's step (``model_step``) is below the steps run when early
+    stopping kept an earlier checkpoint.
     """
     rows = []
     for name, path in curves.items():
@@ -329,6 +373,7 @@ def training_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, out_p
         lines.append(f"| {r['rank']} | `{r['variant']}` | {_fmt3(r['mean'])} | {_fmt3(r['p95'])} | {_fmt3(r['max'])} "
                      f"| {r['steps']} | {r['model_step']} | {r['minutes']:.1f} | {r['seconds_per_step']:.3f} "
                      f"| `{r['overrides']}` |")
+    lines += _seed_lines(seed_groups(rows, overrides, seed))
     Path(out_md).write_text("\n".join(lines) + "\n")
     fig, ax = _subplots(figsize=(6.5, 4.2), dpi=120)
     for r in sorted(rows, key=lambda r: r["rank"]):

@@ -113,8 +113,8 @@ def _largest_component(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray
 #: (dense where the surface bends, sparse where it is flat); ``anisotropic``: isotropic remeshing of
 #: the shape squeezed by ``ANISOTROPY`` along its principal axis, then stretched back (triangles
 #: elongated ~2:1 along that axis); ``graded``: coarse isotropic remeshing, then the half of the
-#: surface highest along the principal axis remeshed ``GRADED_COARSENING`` times finer (that half
-#: holds ~2.5x as many vertices as the other); ``marching``: marching cubes on the signed distance
+#: surface highest along the principal axis remeshed ``GRADED_COARSENING`` times finer (edges that much
+#: shorter, so several times the other half's vertices per area); ``marching``: marching cubes on the signed distance
 #: sampled on a regular grid (MeshLab's uniform resampling; many slivers, vertices off the input
 #: surface by a fraction of a cell); ``shuffled``: isotropic, then the vertices in a random order
 REMESH_STYLES = ("isotropic", "adaptive", "anisotropic", "graded", "marching", "shuffled")

@@ -161,6 +161,7 @@ rule training_study:
         names=list(config["studies"]["training"]["variants"]),
         overrides=config["studies"]["training"]["variants"],
         schedule=lambda w: training_schedule(w),
+        seed=STUDY_SEED,
     script:
         "../scripts/study_report.py"
 
@@ -196,6 +197,7 @@ rule schedule_study:
         names=lambda w: list(config["studies"][w.study]["variants"]),
         overrides=lambda w: config["studies"][w.study]["variants"],
         schedule=lambda w: training_schedule(w, w.study),
+        seed=STUDY_SEED,
     script:
         "../scripts/study_report.py"
 

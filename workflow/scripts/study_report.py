@@ -20,7 +20,7 @@ elif snakemake.rule == "k_sensitivity_study":
 elif snakemake.rule in ("training_study", "schedule_study"):
     run_rule(snakemake, training_report, out.md, out.csv, out.png, dict(zip(p.names, snakemake.input.curves)),
              p.overrides, dict(zip(p.names, snakemake.input.logs)), dataset, schedule=p.schedule,
-             study=snakemake.wildcards.get("study", "training"))
+             study=snakemake.wildcards.get("study", "training"), seed=p.seed)
 elif snakemake.rule == "remeshing_study":
     n = len(p.names)
     variants = {d: dict(zip(p.names, snakemake.input.variants[i * n:(i + 1) * n])) for i, d in enumerate(p.variants)}
