@@ -133,9 +133,10 @@ studies:
       relu_bn_bf16: {<<: *relu_bn, precision: bf16}
       relu_bn_3_blocks_bf16: {<<: *relu_bn, n_blocks: 3, precision: bf16}
       relu_bn_1_block_bf16: {<<: *relu_bn, n_blocks: 1, precision: bf16}
-  # results/studies/<d>/schedule.md: the dataset's preset (null) against shorter schedules, a decaying
-  # learning rate, fewer samples per shape and early stopping on the validation shapes' unsupervised loss;
-  # each variant runs its own steps, with a snapshot evaluated every `snapshot_every` steps
+  # results/studies/<d>/schedule.md: the dataset's preset (null) against a schedule of half the steps with a
+  # decaying learning rate, each over three seeds, the model kept at the lowest unsupervised validation loss
+  # (monitor_every); each variant runs its own steps, with a snapshot evaluated every `snapshot_every` steps
+  # (the shorter and fewer-sample variants measured earlier: docs/results.md, "The schedule study")
   schedule:
     preset: null
     snapshot_every: 2000
@@ -146,8 +147,6 @@ studies:
       as_preset_seed2: {<<: *as_preset, seed: 2}
       cosine_4000_seed1: {<<: *cosine_4000, seed: 1}
       cosine_4000_seed2: {<<: *cosine_4000, seed: 2}
-      cosine_2000: {n_steps: 2000, lr_schedule: cosine, warmup_steps: 100}
-      cosine_4000_500_samples: {n_steps: 4000, lr_schedule: cosine, warmup_steps: 200, n_samples: 500}
   # results/studies/<d>/diffusion.md: DiffusionNet variants (over `diffusion.model` and `diffusion.preset`),
   # each trained for n_steps steps, no wall-clock budget, and evaluated on every study pair
   diffusion:
