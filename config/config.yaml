@@ -45,7 +45,7 @@ presets:
           enabled: [true, true, true, false], e3_evals: normalised, weights: [1.0e+3, 1.0e+3, 1.0e+3, 1.0e+5],
           zero_init: true, activation: relu_bn, n_blocks: 3, precision: auto}
   # cpu_cosine_4000: the cpu preset in half the steps, the learning rate decayed (the schedule study's
-  # `cosine_4000` variant); the preset of the faust (7k) and scape_remeshed datasets
+  # `cosine_4000` variant, unmonitored); the preset of the faust (7k) and scape_remeshed datasets
   cpu_cosine_4000: {<<: *cpu, n_steps: 4000, lr_schedule: cosine, warmup_steps: 200}
   # cpu_paper: the cpu schedule with the paper's reading of the loss (the `model` section); the base of
   # the training study's variants
