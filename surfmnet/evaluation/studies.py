@@ -297,16 +297,19 @@ def seed_groups(rows: Sequence[Mapping[str, Any]], overrides: Mapping[str, Mappi
     for members in groups.values():
         if len(members) < 2:
             continue
-        finals = np.array([m["mean"] for m in members])
         by_step = [{p["step"]: p["mean"] for p in m["curve"][:-1]} for m in members]
         shared = sorted(set.intersection(*(set(b) for b in by_step)))
+        mean, std = _mean_std([m["mean"] for m in members])
         out.append({"variant": members[0]["variant"], "variants": [m["variant"] for m in members],
                     "seeds": [int(overrides.get(m["variant"], {}).get("seed", default_seed)) for m in members],
-                    "mean": float(finals.mean()), "std": float(finals.std(ddof=1)),
-                    "at_step": {k: (float(np.mean([b[k] for b in by_step])), float(np.std([b[k] for b in by_step],
-                                                                                          ddof=1)))
-                                for k in shared}})
+                    "mean": mean, "std": std, "at_step": {k: _mean_std([b[k] for b in by_step]) for k in shared}})
     return out
+
+
+def _mean_std(values: Sequence[float]) -> tuple[float, float]:
+    """Mean and sample standard deviation (ddof 1) of two or more values."""
+    a = np.asarray(values, dtype=float)
+    return float(a.mean()), float(a.std(ddof=1))
 
 
 def _seed_lines(groups: Sequence[Mapping[str, Any]]) -> list[str]:
