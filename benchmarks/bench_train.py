@@ -9,11 +9,11 @@ loss) the steps a real training runs depend on the data: its checkpoint's ``best
 log's last step) tell.
 
 Uses FAUST_r-sized random inputs (V=5000, D=352, K of the preset): the timings do not depend on
-the values. FLOPs of the network: 2 linear layers per residual block, 2*N*D^2 each
-forward, and twice that backward (input and weight gradients). The preset named by the config's
-``diffusion.preset`` (or ``--backbone diffusion``) times the DiffusionNet methods' fields
-(``diffusion.model`` over ``model``) on whole shapes with WKS-width inputs and random gradient
-operators of a triangle mesh's sparsity (:func:`diffusion_flops` counts its arithmetic).
+the values. FLOPs of the network: 2 linear layers per residual block (D -> H -> D, H the
+``branch_width``, D by default), 2*N*D*H each forward, and twice that backward (input and weight
+gradients). The preset named by the config's ``diffusion.preset`` (or ``--backbone diffusion``)
+times the DiffusionNet methods' fields (``diffusion.model`` over ``model``) on whole shapes with
+WKS-width inputs and random gradient operators of a triangle mesh's sparsity (:func:`diffusion_flops` counts its arithmetic).
 """
 
 from __future__ import annotations
@@ -117,10 +117,11 @@ def main() -> None:
               f"shapes ({V} vertices), K={cfg.k_eig}, D={D}, width {cfg.width}, {cfg.n_blocks} blocks, "
               f"diffusion K={cfg.diffusion_k}")
     else:
-        flops_net = 3 * cfg.n_blocks * 2 * (2 * N * D * D)
+        H = cfg.branch_width or D  # each block: D -> H -> D
+        flops_net = 3 * cfg.n_blocks * 2 * (2 * N * D * H)
         mm_shape = (N, D)
         print(f"threads {torch.get_num_threads()}, preset {args.preset}: batch {B} pairs x {n or V} vertices, "
-              f"K={cfg.k_eig}, D={D}, activation {cfg.activation}")
+              f"K={cfg.k_eig}, D={D}, branch width {H}, activation {cfg.activation}")
     budget = f", at most {tcfg.max_seconds:g} s of wall-clock" if tcfg.max_seconds is not None else ""
     print(f"preset {args.preset}: {tcfg.n_steps} steps in total{budget}, learning rate {tcfg.lr_schedule}"
           f"{f' after {tcfg.warmup_steps} warm-up steps' if tcfg.warmup_steps else ''}")

@@ -147,6 +147,9 @@ studies:
       as_preset_seed2: {<<: *as_preset, seed: 2}
       cosine_4000_seed1: {<<: *cosine_4000, seed: 1}
       cosine_4000_seed2: {<<: *cosine_4000, seed: 2}
+      bottleneck_176: &bottleneck_176 {<<: *as_preset, branch_width: 176}   # each block's branch at half width
+      bottleneck_176_seed1: {<<: *bottleneck_176, seed: 1}
+      bottleneck_176_seed2: {<<: *bottleneck_176, seed: 2}
   # results/studies/<d>/diffusion.md: DiffusionNet variants (over `diffusion.model` and `diffusion.preset`),
   # each trained for n_steps steps, no wall-clock budget, and evaluated on every study pair
   diffusion:

@@ -37,12 +37,28 @@ def test_residual_block_structure():
         ResidualBlock(8, "tanh")
 
 
+def test_bottleneck_block_is_narrow_inside_and_keeps_the_stream_width():
+    torch.manual_seed(0)
+    blk = ResidualBlock(16, "relu_bn", hidden=6)
+    assert blk.fc1.weight.shape == (6, 16) and blk.fc2.weight.shape == (16, 6)
+    assert blk.norm1.bn.num_features == 6 and blk.norm2.bn.num_features == 16
+    full = sum(p.numel() for p in ResidualBlock(16, "relu_bn").parameters())
+    assert sum(p.numel() for p in blk.parameters()) < full / 2
+    net = DescriptorNet(16, n_blocks=2, activation="relu_bn", hidden=6).double()
+    x = torch.randn(2, 40, 16, dtype=torch.float64)
+    perm = torch.randperm(40)
+    torch.testing.assert_close(net(x[:, perm]), net(x)[:, perm], rtol=1e-10, atol=1e-12)
+    with pytest.raises(ValueError, match="hidden"):
+        ResidualBlock(16, "elu", hidden=0)
+
+
+@pytest.mark.parametrize("hidden", [None, 12])
 @pytest.mark.parametrize("activation", ["elu", "relu_bn"])
-def test_identity_init_reproduces_the_raw_descriptors_map_and_still_learns(perm_pair, activation):
+def test_identity_init_reproduces_the_raw_descriptors_map_and_still_learns(perm_pair, activation, hidden):
     torch.manual_seed(0)
     t = torch_pair(perm_pair, torch.float32)
     feats = [t["feats_1"].abs(), t["feats_2"].abs()]  # SHOT-like: non-negative
-    net = DescriptorNet(48, n_blocks=3, activation=activation, zero_init=True)
+    net = DescriptorNet(48, n_blocks=3, activation=activation, zero_init=True, hidden=hidden)
     out = net(feats[0])
     assert torch.equal(out, feats[0])  # exactly the input
     C_raw = solve_fmap(project(t["evecs_1"], t["mass_1"], feats[0]), project(t["evecs_2"], t["mass_2"], feats[1]))

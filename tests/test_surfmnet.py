@@ -72,11 +72,15 @@ def test_forward_shapes_and_truncation(perm_pair):
     assert ch.shape == (4, 9) and all(len(set(r.tolist())) == 9 for r in ch)
 
 
-@pytest.mark.parametrize("activation", ["elu", "relu_bn"])
-def test_adam_steps_lower_total_loss(perm_pair, activation):
+@pytest.mark.parametrize(("activation", "branch_width"), [("elu", 0), ("relu_bn", 0), ("relu_bn", 16)])
+def test_adam_steps_lower_total_loss(perm_pair, activation, branch_width):
     torch.manual_seed(0)
-    cfg = SurfmnetConfig(in_dim=48, n_blocks=2, k_eig=20, n_samples=400, activation=activation)
+    cfg = SurfmnetConfig(in_dim=48, n_blocks=2, k_eig=20, n_samples=400, activation=activation,
+                         branch_width=branch_width)
     model = SURFMNet(cfg)
+    fc1 = model.net.blocks[0].fc1.weight
+    assert fc1.shape == (branch_width or 48, 48)
+    fc1_start = fc1.detach().clone()
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     fixed = _training_batch(perm_pair, cfg.n_samples, seed=123)
 
@@ -94,6 +98,7 @@ def test_adam_steps_lower_total_loss(perm_pair, activation):
     after = eval_loss()
     assert set(before) >= {"E1", "E2", "E3", "E4", "total"}
     assert float(after["total"]) < 0.9 * float(before["total"])
+    assert not torch.equal(fc1.detach(), fc1_start)  # the branch's first layer learns
 
 
 def test_authors_e4_scale_is_full_e4_times_sample_fraction_squared(perm_pair):

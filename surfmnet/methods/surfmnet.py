@@ -65,6 +65,9 @@ class SurfmnetConfig:
         Input descriptor width D (352 for SHOT). The residual MLP keeps this width throughout.
     n_blocks : int
         Number of residual blocks (7, as FMNet; DiffusionNet's paper uses 4).
+    branch_width : int
+        Residual MLP only: width inside each block's branch, between its two linear layers
+        (0: ``in_dim``, the paper's block); smaller makes each block a bottleneck.
     width, out_dim : int
         DiffusionNet only: width of its blocks and of its output features (paper: 128).
     diffusion_k : int
@@ -128,6 +131,7 @@ class SurfmnetConfig:
     backbone: str = "resmlp"
     in_dim: int = 352
     n_blocks: int = 7
+    branch_width: int = 0
     width: int = 128
     out_dim: int = 128
     diffusion_k: int = 128
@@ -163,6 +167,8 @@ class SurfmnetConfig:
             raise ValueError("in_dim, k_eig must be positive, n_samples and n_blocks >= 0")
         if self.fmap_eps < 0:
             raise ValueError("fmap_eps must be >= 0")
+        if self.branch_width < 0:
+            raise ValueError(f"branch_width must be >= 0 (0: in_dim), got {self.branch_width}")
         if self.e4_scale not in _E4_SCALES:
             raise ValueError(f"e4_scale must be one of {_E4_SCALES}, got {self.e4_scale!r}")
         if self.e3_evals not in _E3_EVALS:
@@ -298,7 +304,8 @@ class SURFMNet(nn.Module):
         if c.backbone == "diffusion":
             self.net: nn.Module = DiffusionNet(c.in_dim, c.width, c.out_dim, c.n_blocks, c.dropout)
         else:
-            self.net = DescriptorNet(c.in_dim, c.n_blocks, c.activation, c.bn_running_stats, c.zero_init)
+            self.net = DescriptorNet(c.in_dim, c.n_blocks, c.activation, c.bn_running_stats, c.zero_init,
+                                     c.branch_width or None)
         self.criterion = SurfmnetLoss(self.config)
         #: dtype of the descriptor network's matrix products under autocast (e.g. torch.bfloat16
         #: for training on a CPU with BF16 units); None: full precision. The map layer and the

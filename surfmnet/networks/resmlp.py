@@ -35,6 +35,9 @@ class ResidualBlock(nn.Module):
     ----------
     dim : int
         Width D (input = output, no dimensionality reduction).
+    hidden : int, optional
+        Width of the branch between ``fc1`` and ``fc2`` (default: ``dim``, the paper's block); a
+        smaller one makes the block a bottleneck and its step cheaper.
     activation : str
         ``"elu"`` or ``"relu_bn"``.
     bn_running_stats : bool
@@ -45,14 +48,17 @@ class ResidualBlock(nn.Module):
     """
 
     def __init__(self, dim: int, activation: str = "elu", bn_running_stats: bool = False,
-                 zero_init: bool = False) -> None:
+                 zero_init: bool = False, hidden: int | None = None) -> None:
         super().__init__()
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {ACTIVATIONS}, got {activation!r}")
-        self.fc1 = nn.Linear(dim, dim)
-        self.fc2 = nn.Linear(dim, dim)
+        hidden = dim if hidden is None else hidden
+        if hidden < 1:
+            raise ValueError(f"hidden must be positive, got {hidden}")
+        self.fc1 = nn.Linear(dim, hidden)
+        self.fc2 = nn.Linear(hidden, dim)
         if activation == "relu_bn":
-            self.norm1: nn.Module = _PointBatchNorm(dim, bn_running_stats)
+            self.norm1: nn.Module = _PointBatchNorm(hidden, bn_running_stats)
             self.norm2: nn.Module = _PointBatchNorm(dim, bn_running_stats)
             self.act: nn.Module = nn.ReLU()
         else:
@@ -87,19 +93,19 @@ class DescriptorNet(nn.Module):
     Parameters
     ----------
     in_dim : int
-        Descriptor width D, kept throughout.
+        Descriptor width D, kept throughout (the residual stream's width).
     n_blocks : int
         Number of residual blocks (0: the identity).
-    activation, bn_running_stats, zero_init
+    activation, bn_running_stats, zero_init, hidden
         Passed to every :class:`ResidualBlock`.
     """
 
     def __init__(self, in_dim: int, n_blocks: int = 7, activation: str = "elu",
-                 bn_running_stats: bool = False, zero_init: bool = False) -> None:
+                 bn_running_stats: bool = False, zero_init: bool = False, hidden: int | None = None) -> None:
         super().__init__()
         self.in_dim = in_dim
         self.blocks = nn.ModuleList(
-            ResidualBlock(in_dim, activation, bn_running_stats, zero_init) for _ in range(n_blocks)
+            ResidualBlock(in_dim, activation, bn_running_stats, zero_init, hidden) for _ in range(n_blocks)
         )
 
     def forward(self, feats: Tensor) -> Tensor:

@@ -79,6 +79,12 @@ $defs:
     type: object
     properties:
       n_blocks: {type: integer, minimum: 0, description: residual blocks of the descriptor network}
+      branch_width:
+        type: integer
+        minimum: 0
+        description: >
+          residual MLP: width inside each block's branch, between its two linear layers (0: the descriptor
+          width, the paper's block; smaller: a bottleneck, a cheaper step)
       activation:
         enum: [elu, relu_bn]
         description: elu (the paper's text) or relu_bn (FC-BN-ReLU, the authors' released code)
@@ -285,6 +291,7 @@ properties:
     default: {}
     properties:
       n_blocks: {default: 7}
+      branch_width: {default: 0}
       activation: {default: elu}
       k_eig: {default: 120}
       weights: {default: [1000.0, 1000.0, 1.0, 100000.0]}
