@@ -3,6 +3,7 @@ network, against this machine's own matrix-multiply FLOP/s for the same dtype, m
 
     python benchmarks/bench_train.py [--preset cpu] [--steps 20] [--precision float32 bf16] [--compile]
     python benchmarks/bench_train.py --preset diffusion_cpu     # the DiffusionNet methods' network and schedule
+    python benchmarks/bench_train.py --branch-width 176         # the residual MLP with bottleneck blocks
 
 Also prints the preset's total steps; with ``monitor_every`` (early stopping on a validation
 loss) the steps a real training runs depend on the data: its checkpoint's ``best_step`` (and the
@@ -89,6 +90,8 @@ def main() -> None:
     parser.add_argument("--precision", nargs="+", default=["float32", "bf16"], choices=sorted(PRECISIONS))
     parser.add_argument("--compile", action="store_true", help="also time torch.compile of the network")
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
+    parser.add_argument("--branch-width", type=int, default=None,
+                        help="the residual MLP's branch_width (default: the preset's; 0: the paper's block)")
     parser.add_argument("--backbone", choices=["resmlp", "diffusion"], default=None,
                         help="default: diffusion for the config's diffusion.preset, else resmlp")
     args = parser.parse_args()
@@ -101,7 +104,8 @@ def main() -> None:
     diffusion = (args.backbone or ("diffusion" if args.preset == config["diffusion"]["preset"] else "resmlp")
                  ) == "diffusion"
     fields = diffusion_fields(config) if diffusion else config["model"]
-    cfg, tcfg = configs_from_run(RunSpec.from_config(fields, preset, device="cpu"))
+    overrides = {} if args.branch_width is None else {"branch_width": args.branch_width}
+    cfg, tcfg = configs_from_run(RunSpec.from_config(fields, preset, overrides, device="cpu"))
     if diffusion:  # the network keeps its input's width (as training does): the WKS energies
         cfg = SurfmnetConfig.from_dict({**cfg.to_dict(), "in_dim": int(config["preprocess"]["wks"]["n_energies"])})
     V, K, D = 5000, 150, cfg.in_dim
