@@ -532,6 +532,36 @@ def test_presets_study_variants_and_diffusion_model_share_the_field_schemas():
             validate(config, schema)
 
 
+#: the shipped config's deliberate departures from the schema's defaults (every other value it restates is the default)
+SHIPPED_OVERRIDES = {
+    "default_datasets": "the main job's dataset",
+    "studies.texture.methods": "the figure shows more methods than the study's minimum",
+    "studies.remeshing.datasets": "the meshings built from ../shared/data/FAUST",
+    "studies.training.preset": "the training study's base preset",
+}
+
+
+def test_the_shipped_config_restates_schema_defaults_unchanged():
+    """config/config.yaml spells out many defaults for its readers; each must be the schema's value, or a
+    default could differ between a run with the shipped config and one with a user's shorter config."""
+    from snakemake.utils import validate
+
+    defaults: dict = {}
+    validate(defaults, str(REPO / "workflow" / "schemas" / "config.schema.yaml"))
+    shipped = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+    differ = []
+
+    def walk(value, default, path):
+        if isinstance(value, dict) and isinstance(default, dict):
+            for key in value.keys() & default.keys():
+                walk(value[key], default[key], f"{path}.{key}" if path else key)
+        elif value != default:
+            differ.append(path)
+
+    walk(shipped, defaults, "")
+    assert sorted(differ) == sorted(SHIPPED_OVERRIDES)
+
+
 def test_shipped_presets_are_step_bound():
     """No shipped preset ends on wall-clock time, so a seed trains the same model on a fast or a loaded machine
     (the training study's `seconds` budget is a study of time, set apart from the presets)."""
