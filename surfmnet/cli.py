@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from surfmnet.errors import InputError
-from surfmnet.specs import EvaluationSpec
+from surfmnet.specs import EvaluationSpec, PreprocessSpec, RunSpec
 
 logger = logging.getLogger(__name__)
 
@@ -43,7 +43,6 @@ def _match_pair(args: argparse.Namespace) -> int:
     from surfmnet.methods.checkpoint import load_model
     from surfmnet.methods.devices import pick_device
     from surfmnet.methods.train_data import operators_from_arrays
-    from surfmnet.specs import PreprocessSpec
     from surfmnet.workflow.stages import preprocess_in_memory
 
     device = pick_device(args.device)
@@ -115,10 +114,10 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--precision", default=EvaluationSpec.precision, choices=["auto", "float32", "bf16"],
                    help="the feature network's precision (bf16: autocast; auto, the workflow's default: bf16 "
                         "where the CPU or GPU computes it natively, else float32)")
-    m.add_argument("--laplacian", default="auto", choices=["cotan", "robust", "auto"],
+    m.add_argument("--laplacian", default=PreprocessSpec.laplacian, choices=["cotan", "robust", "auto"],
                    help="auto (default): cotan where a mesh is manifold, the robust Laplacian where not (with a "
                         "warning), robust throughout for a model trained on it; cotan refuses non-manifold meshes")
-    m.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    m.add_argument("--device", default=RunSpec.device, choices=["auto", "cpu", "cuda"])
     m.set_defaults(func=_match)
     return parser
 
