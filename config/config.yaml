@@ -134,7 +134,7 @@ studies:
       relu_bn_3_blocks_bf16: {<<: *relu_bn, n_blocks: 3, precision: bf16}
       relu_bn_1_block_bf16: {<<: *relu_bn, n_blocks: 1, precision: bf16}
   # results/studies/<d>/schedule.md: the dataset's preset (null) against a schedule of half the steps with a
-  # decaying learning rate, each over three seeds, the model kept at the lowest unsupervised validation loss
+  # decaying learning rate and against bottleneck blocks (a cheaper step), each over three seeds, the model kept at the lowest unsupervised validation loss
   # (monitor_every); each variant runs its own steps, with a snapshot evaluated every `snapshot_every` steps
   # (the shorter and fewer-sample variants measured earlier: docs/results.md, "The schedule study")
   schedule:
@@ -143,11 +143,11 @@ studies:
     variants:
       as_preset: &as_preset {monitor_every: 250}           # as is; logs the validation loss (never stops early)
       cosine_4000: &cosine_4000 {n_steps: 4000, lr_schedule: cosine, warmup_steps: 200, monitor_every: 250}
-      as_preset_seed1: {<<: *as_preset, seed: 1}           # the two candidates for the preset, over two more seeds
+      as_preset_seed1: {<<: *as_preset, seed: 1}           # the candidates, over two more seeds each
       as_preset_seed2: {<<: *as_preset, seed: 2}
       cosine_4000_seed1: {<<: *cosine_4000, seed: 1}
       cosine_4000_seed2: {<<: *cosine_4000, seed: 2}
-      bottleneck_176: &bottleneck_176 {<<: *as_preset, branch_width: 176}   # each block's branch at half width
+      bottleneck_176: &bottleneck_176 {<<: *as_preset, branch_width: 176}   # a cheaper step: each block's branch at half width
       bottleneck_176_seed1: {<<: *bottleneck_176, seed: 1}
       bottleneck_176_seed2: {<<: *bottleneck_176, seed: 2}
   # results/studies/<d>/diffusion.md: DiffusionNet variants (over `diffusion.model` and `diffusion.preset`),
