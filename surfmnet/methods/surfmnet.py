@@ -62,7 +62,7 @@ class SurfmnetConfig:
     backbone : str
         ``"resmlp"`` (the paper's network) or ``"diffusion"`` (DiffusionNet), see ``BACKBONES``.
     in_dim : int
-        Input descriptor width D (352 for SHOT). The residual MLP keeps this width throughout.
+        Input descriptor width D (352 for SHOT). The residual MLP's stream keeps this width throughout.
     n_blocks : int
         Number of residual blocks (7, as FMNet; DiffusionNet's paper uses 4).
     branch_width : int
