@@ -134,8 +134,8 @@ studies:
       relu_bn_3_blocks_bf16: {<<: *relu_bn, n_blocks: 3, precision: bf16}
       relu_bn_1_block_bf16: {<<: *relu_bn, n_blocks: 1, precision: bf16}
   # results/studies/<d>/schedule.md: the dataset's preset (null) against a schedule of half the steps with a
-  # decaying learning rate and against bottleneck blocks (a cheaper step), each over three seeds, the model kept at the lowest unsupervised validation loss
-  # (monitor_every); each variant runs its own steps, with a snapshot evaluated every `snapshot_every` steps
+  # decaying learning rate and against bottleneck blocks (a cheaper step), each over three seeds, the model
+  # kept at the lowest unsupervised validation loss (monitor_every); each variant runs its own steps, with a snapshot evaluated every `snapshot_every` steps
   # (the shorter and fewer-sample variants measured earlier: docs/results.md, "The schedule study")
   schedule:
     preset: null

@@ -92,3 +92,15 @@ def max_edge_length(v: np.ndarray, f: np.ndarray) -> float:
 def unique_edges(f: np.ndarray) -> np.ndarray:
     """(E, 2) sorted vertex pairs of the undirected edges of faces f."""
     return np.unique(np.sort(half_edges(f), axis=1), axis=0)
+
+
+def schema_defaults() -> dict:
+    """The config as the workflow sees it with nothing set: the schema's defaults, filled in by the
+    same validation the Snakefile runs."""
+    from pathlib import Path
+
+    from snakemake.utils import validate
+
+    config: dict = {}
+    validate(config, str(Path(__file__).resolve().parents[1] / "workflow/schemas/config.schema.yaml"))
+    return config

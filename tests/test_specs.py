@@ -1,24 +1,18 @@
 """Run records: the preprocessing record's defaults are the schema's, and a cache's recorded
 parameters read back into the record its descriptors were computed with."""
 
-from pathlib import Path
 
 import pytest
+from helpers import schema_defaults
 
 from surfmnet.cache import read_h5
 from surfmnet.specs import EvaluationSpec, PreprocessSpec
 
-SCHEMA = Path(__file__).resolve().parents[1] / "workflow/schemas/config.schema.yaml"
 
 
 def _section_defaults(name: str) -> dict:
-    """A config section as the workflow sees it with nothing set: the schema's defaults, filled in
-    by the same validation the Snakefile runs."""
-    from snakemake.utils import validate
-
-    config: dict = {}
-    validate(config, str(SCHEMA))
-    return config[name]
+    """A config section as the workflow sees it with nothing set (the schema's defaults)."""
+    return schema_defaults()[name]
 
 
 def _preprocess_defaults() -> dict:

@@ -544,10 +544,9 @@ SHIPPED_OVERRIDES = {
 def test_the_shipped_config_restates_schema_defaults_unchanged():
     """config/config.yaml spells out many defaults for its readers; each must be the schema's value, or a
     default could differ between a run with the shipped config and one with a user's shorter config."""
-    from snakemake.utils import validate
+    from helpers import schema_defaults
 
-    defaults: dict = {}
-    validate(defaults, str(REPO / "workflow" / "schemas" / "config.schema.yaml"))
+    defaults = schema_defaults()
     shipped = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
     differ = []
 

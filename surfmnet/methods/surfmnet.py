@@ -305,7 +305,7 @@ class SURFMNet(nn.Module):
             self.net: nn.Module = DiffusionNet(c.in_dim, c.width, c.out_dim, c.n_blocks, c.dropout)
         else:
             self.net = DescriptorNet(c.in_dim, c.n_blocks, c.activation, c.bn_running_stats, c.zero_init,
-                                     c.branch_width or None)
+                                     c.branch_width or c.in_dim)
         self.criterion = SurfmnetLoss(self.config)
         #: dtype of the descriptor network's matrix products under autocast (e.g. torch.bfloat16
         #: for training on a CPU with BF16 units); None: full precision. The map layer and the
