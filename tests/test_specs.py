@@ -9,7 +9,6 @@ from surfmnet.cache import read_h5
 from surfmnet.specs import EvaluationSpec, PreprocessSpec
 
 
-
 def _section_defaults(name: str) -> dict:
     """A config section as the workflow sees it with nothing set (the schema's defaults)."""
     return schema_defaults()[name]
