@@ -150,6 +150,9 @@ studies:
       bottleneck_176: &bottleneck_176 {<<: *as_preset, branch_width: 176}   # a cheaper step: each block's branch at half width
       bottleneck_176_seed1: {<<: *bottleneck_176, seed: 1}
       bottleneck_176_seed2: {<<: *bottleneck_176, seed: 2}
+      batch_2: &batch_2 {<<: *as_preset, batch_size: 2}   # half the pairs per step: half the FLOPs of a step
+      batch_2_seed1: {<<: *batch_2, seed: 1}
+      batch_2_seed2: {<<: *batch_2, seed: 2}
   # results/studies/<d>/diffusion.md: DiffusionNet variants (over `diffusion.model` and `diffusion.preset`),
   # each trained for n_steps steps, no wall-clock budget, and evaluated on every study pair
   diffusion:
