@@ -26,6 +26,7 @@ sys.path.insert(0, str(REPO))
 from surfmnet.geometry.descriptors import hks, shot, vertex_normals, wks  # noqa: E402
 from surfmnet.geometry.mesh import normalise, read_mesh_arrays  # noqa: E402
 from surfmnet.geometry.spectral import eigenbasis, laplacian  # noqa: E402
+from surfmnet.specs import PreprocessSpec  # noqa: E402
 
 
 def best_time(fn, repeats: int) -> float:
@@ -52,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data-dir", type=Path, default=Path("/work/shared/data/FAUST_r"))
     ap.add_argument("--n-shapes", type=int, default=5)
-    ap.add_argument("--radius", type=float, default=0.05, help="SHOT radius (unit-area shapes)")
+    ap.add_argument("--radius", type=float, default=PreprocessSpec.shot_radius, help="SHOT radius (unit-area shapes)")
     ap.add_argument("--k", type=int, default=100, help="eigenpairs for HKS/WKS")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--grid", action="store_true",
@@ -80,8 +81,8 @@ def main(argv: list[str] | None = None) -> int:
         t = {
             "normals": best_time(lambda: vertex_normals(verts, faces), args.repeats),
             "shot": best_time(lambda: shot(verts, faces, args.radius), args.repeats),
-            "hks": best_time(lambda: hks(evals, evecs, n_times=16), args.repeats),
-            "wks": best_time(lambda: wks(evals, evecs, n_energies=100), args.repeats),
+            "hks": best_time(lambda: hks(evals, evecs, n_times=PreprocessSpec.hks_times), args.repeats),
+            "wks": best_time(lambda: wks(evals, evecs, n_energies=PreprocessSpec.wks_energies), args.repeats),
         }
         rows.append(t)
         print(f"{path.stem:<14}{len(verts):>6}{nbrs:>7.1f}{t_eig:>8.2f}" + "".join(f"{t[c]:>9.4f}" for c in cols),

@@ -22,6 +22,7 @@ from surfmnet.cache import read_cache
 from surfmnet.fmap.convert import p2p_from_fmap
 from surfmnet.fmap.layer import project, solve_fmap
 from surfmnet.fmap.refine import icp_refine
+from surfmnet.specs import EvaluationSpec
 
 
 def best_time(fn, repeats: int) -> float:
@@ -38,9 +39,9 @@ def main() -> None:
     parser.add_argument("source")
     parser.add_argument("target")
     parser.add_argument("--k", type=int, default=30)
-    parser.add_argument("--iters", type=int, default=10)
+    parser.add_argument("--iters", type=int, default=EvaluationSpec.icp_iters)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--icp-samples", type=int, default=1000)
+    parser.add_argument("--icp-samples", type=int, default=EvaluationSpec.icp_samples)
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
     args = parser.parse_args()
     torch.set_num_threads(args.threads)

@@ -88,12 +88,13 @@ STEP = textwrap.dedent("""
         from surfmnet.geometry.descriptors import wks
         from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
         from surfmnet.networks.diffusionnet import ShapeOperators, sparse_tensor
+        from surfmnet.specs import PreprocessSpec
         torch.set_num_threads(int(sys.argv[5]))
         s, _ = read_h5(f"{work}/spec.h5", expected_version=None)
         gx, gy = read_operators(f"{work}/ops.h5")
         t_ = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32))
         ops = ShapeOperators(t_(s["mass"]), t_(s["evals"]), t_(s["evecs"]), sparse_tensor(gx), sparse_tensor(gy))
-        feats = t_(wks(s["evals"], s["evecs"], n_energies=100))
+        feats = t_(wks(s["evals"], s["evecs"], n_energies=PreprocessSpec.wks_energies))
         # the `diffusion` section of config/config.yaml (argv[6]); diffusion_step: the network and E1..E3 only;
         # coupled_step: + the coupling term on every vertex (a V x V soft map); sampled_step: the default
         from surfmnet.methods.train_config import configs_from_run

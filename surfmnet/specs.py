@@ -32,7 +32,8 @@ class PreprocessSpec:
     @classmethod
     def from_config(cls, preprocess: Mapping[str, Any]) -> PreprocessSpec:
         """From a validated ``preprocess`` section (global, or a dataset's after its overrides), or
-        the part of it a rule depends on (the ``cache`` rule: ``shot``, ``wks``, ``hks``)."""
+        the part of it a rule depends on (the ``cache`` rule: all but ``geodesics``); a section left
+        out keeps the record's default."""
         values: dict[str, Any] = {}
         if "k_eig" in preprocess:
             values["k"] = int(preprocess["k_eig"])
@@ -116,18 +117,19 @@ class EvaluationSpec:
             raise ValueError(f"nn_precision must be float32 or float64, got {self.nn_precision!r}")
 
     @classmethod
-    def from_config(cls, evaluate: Mapping[str, Any], **resolved: Any) -> EvaluationSpec:
-        """From a validated ``evaluate`` section; ``resolved``: fields the workflow resolves per
-        dataset (``fmap_k``, ``zoomout_k``: basis sizes clamped to the stored eigenpairs; ``seed``)."""
+    def from_config(cls, evaluate: Mapping[str, Any], *, fmap_k: int, zoomout_k: int | None,
+                    seed: int) -> EvaluationSpec:
+        """From a validated ``evaluate`` section and the fields the workflow resolves per dataset:
+        ``fmap_k`` and ``zoomout_k``, the basis sizes of
+        :func:`~surfmnet.workflow.settings.basis_sizes` (their one resolution: ``evaluate.fmap_k``
+        null there means the network's K), and the run's ``seed``."""
         values = {"icp_iters": int(evaluate["icp_iters"]), "icp_samples": evaluate["icp_samples"],
                   "icp_k": evaluate["icp_k"],
                   "nn_precision": str(evaluate["nn_precision"]), "precision": str(evaluate["precision"]),
-                  "zoomout_k": evaluate["zoomout"]["k_final"], "zoomout_step": int(evaluate["zoomout"]["step"]),
+                  "zoomout_step": int(evaluate["zoomout"]["step"]),
                   "fmap_basic_iters": int(evaluate["fmap_basic_iters"]),
                   "tta_steps": int(evaluate["tta"]["steps"]), "tta_lr": float(evaluate["tta"]["lr"])}
-        if evaluate.get("fmap_k") is not None:
-            values["fmap_k"] = int(evaluate["fmap_k"])
-        return cls(**{**values, **resolved})
+        return cls(**values, fmap_k=int(fmap_k), zoomout_k=zoomout_k, seed=int(seed))
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -94,13 +94,13 @@ def unique_edges(f: np.ndarray) -> np.ndarray:
     return np.unique(np.sort(half_edges(f), axis=1), axis=0)
 
 
-def schema_defaults() -> dict:
-    """The config as the workflow sees it with nothing set: the schema's defaults, filled in by the
-    same validation the Snakefile runs."""
+def schema_defaults(config: dict | None = None) -> dict:
+    """The config as the workflow sees it with nothing set (or only ``config``): the schema's
+    defaults, filled in by the same validation the Snakefile runs."""
     from pathlib import Path
 
     from snakemake.utils import validate
 
-    config: dict = {}
+    config = dict(config or {})
     validate(config, str(Path(__file__).resolve().parents[1] / "workflow/schemas/config.schema.yaml"))
     return config

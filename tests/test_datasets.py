@@ -46,7 +46,7 @@ def test_models_from_and_remesh_style_and_ordered_pairs(tmp_path):
     graded = datasets["blobs_graded"]
     assert graded.models_from == "blobs" and graded.remesh_style == "graded" and graded.remesh_target == 300
     assert graded.ordered_pairs() == [("b2", "b2"), ("b2", "b3"), ("b3", "b2"), ("b3", "b3")]
-    assert datasets["blobs"].remesh_style == "isotropic" and datasets["blobs"].models_from is None
+    assert datasets["blobs"].remesh_style is None and datasets["blobs"].models_from is None
     config["datasets"]["blobs_graded"]["models_from"] = "nowhere"
     with pytest.raises(ValueError, match="models_from 'nowhere'"):
         resolve_datasets(config, root=tmp_path)

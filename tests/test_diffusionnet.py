@@ -43,7 +43,7 @@ def creature():
 
 def _net(in_dim=16, seed=0):
     torch.manual_seed(seed)
-    net = DiffusionNet(in_dim, width=32, out_dim=24, n_blocks=2).double()
+    net = DiffusionNet(in_dim, width=32, out_dim=24, n_blocks=2, dropout=0.0).double()
     with torch.no_grad():  # non-trivial diffusion times, so the spectral path matters
         for block in net.blocks:
             block.diffusion.time.uniform_(0.0, 0.05)
@@ -100,7 +100,7 @@ def test_learned_diffusion_gradcheck(creature):
 def _fresh_net(in_dim=16, seed=0):
     """A network as constructed: every diffusion time at 0."""
     torch.manual_seed(seed)
-    return DiffusionNet(in_dim, width=8, out_dim=6, n_blocks=2).double()
+    return DiffusionNet(in_dim, width=8, out_dim=6, n_blocks=2, dropout=0.0).double()
 
 
 def test_diffusion_times_get_a_gradient_at_initialisation(creature):
@@ -159,11 +159,8 @@ def test_dropout_is_random_in_training_only_and_zero_changes_nothing(creature):
         assert not torch.allclose(net(x, ops), net(x, ops))
         net.eval()
         assert torch.equal(net(x, ops), net(x, ops))
-        torch.manual_seed(0)
-        plain = DiffusionNet(16, width=8, out_dim=6, n_blocks=2).double().train()
-        torch.manual_seed(0)
         zero = DiffusionNet(16, width=8, out_dim=6, n_blocks=2, dropout=0.0).double().train()
-        assert torch.equal(zero(x, ops), plain(x, ops)) and torch.equal(zero(x, ops), zero(x, ops))
+        assert torch.equal(zero(x, ops), zero(x, ops))  # p = 0: training mode draws nothing
 
 
 def test_dropout_and_fmap_mask_travel_from_the_workflow_to_the_network():

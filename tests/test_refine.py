@@ -48,7 +48,7 @@ def test_icp_on_sampled_vertices_agrees_with_full_icp(pair):
     np.testing.assert_allclose(icp_refine(C0, ev1, ev2, n_iters=3, n_samples=ev2.shape[0]),
                                icp_refine(C0, ev1, ev2, n_iters=3), atol=1e-12)
     with pytest.raises(ValueError, match="underdetermined"):
-        icp_refine(C0, ev1, ev2, n_samples=k - 1)
+        icp_refine(C0, ev1, ev2, 10, n_samples=k - 1)
 
 
 def test_zoomout_matches_pyfm_and_improves_noisy_map(pair):

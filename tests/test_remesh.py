@@ -194,3 +194,26 @@ def test_close_small_holes_closes_small_holes_and_leaves_large_ones(capsule):
     # a hole of max_hole boundary edges or more is left open
     vo, fo = close_small_holes(v, f, max_hole=small)
     assert _boundary_edge_count(fo) == small and not is_closed_manifold(vo, fo)
+
+
+def test_the_default_style_is_the_schema_default():
+    """A dataset's ``remesh`` entry without a style and a direct ``remesh()`` call remesh alike."""
+    import inspect
+
+    from helpers import schema_defaults
+
+    from surfmnet.geometry.remesh import REMESH_STYLES
+
+    config = schema_defaults({"datasets": {"d": {"remesh": {"target_vertices": 500}}}})
+    assert config["datasets"]["d"]["remesh"]["style"] == inspect.signature(remesh).parameters["style"].default
+    assert set(REMESH_STYLES) == set(_schema_style_enum())
+
+
+def _schema_style_enum() -> list[str]:
+    from pathlib import Path
+
+    import yaml
+
+    schema = yaml.safe_load((Path(__file__).resolve().parents[1] / "workflow/schemas/config.schema.yaml").read_text())
+    entry = schema["properties"]["datasets"]["additionalProperties"]
+    return entry["properties"]["remesh"]["properties"]["style"]["enum"]

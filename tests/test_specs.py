@@ -41,7 +41,18 @@ def test_a_cache_records_the_spec_it_was_built_with(dataset):
 
 
 def test_evaluation_record_defaults_are_the_schema_defaults():
-    assert EvaluationSpec.from_config(_section_defaults("evaluate")) == EvaluationSpec()
+    """The record's defaults (what ``surfmnet match`` and the benchmarks start from) are the schema's,
+    the resolved basis sizes being the schema's own values (no stored basis clamps them here)."""
+    section = _section_defaults("evaluate")
+    spec = EvaluationSpec.from_config(section, fmap_k=section["fmap_k"], zoomout_k=section["zoomout"]["k_final"],
+                                      seed=0)
+    assert spec == EvaluationSpec()
+
+
+def test_the_evaluation_record_takes_its_basis_sizes_resolved():
+    """fmap_k and zoomout_k have one resolution (settings.basis_sizes); the record does not fall back."""
+    with pytest.raises(TypeError, match="fmap_k"):
+        EvaluationSpec.from_config(_section_defaults("evaluate"), zoomout_k=80, seed=0)
 
 
 def test_resolved_fields_override_the_section():
@@ -89,3 +100,12 @@ def test_geodesics_record_defaults_are_the_schema_defaults():
     assert GeodesicsSpec.from_config(_preprocess_defaults()["geodesics"]) == GeodesicsSpec()
     assert GeodesicsSpec().params() == {"method": "hybrid", "subdivisions": 0, "radius": GeodesicsSpec().radius}
     assert GeodesicsSpec(method="heat", subdivisions=1).params() == {"method": "heat", "subdivisions": 1}
+
+
+def test_run_record_defaults_are_the_train_sections():
+    """A run record built without the ``train`` section's values feeds the run the schema's defaults."""
+    from surfmnet.specs import RunSpec
+
+    train = _section_defaults("train")
+    record = RunSpec(fields={})
+    assert (record.seed, record.descriptor, record.device) == (train["seeds"][0], train["descriptor"], train["device"])

@@ -147,7 +147,7 @@ def test_make_shape_ground_truth(creature_template, creature_samples, shape0):
 def test_ground_truth_consistent_across_shapes(shape0):
     # same line in two shapes = same template point: geodesic distances between
     # corresponding points agree (near-isometry), unlike for a shuffled assignment
-    v1, f1, c1 = syn.make_shape(2, n_vertices=N_VERTS)
+    v1, f1, c1 = syn.make_shape(2, n_vertices=N_VERTS, seed=0)
     v0, f0, c0 = shape0
     src = np.arange(0, 40, 4)
     g0 = pp3d.MeshHeatMethodDistanceSolver(v0, f0)
@@ -185,9 +185,10 @@ def test_write_shape_rejects_bad_corres(tmp_path, shape0):
     assert not (tmp_path / "corres" / "bad.vts").exists()
 
 
-def test_write_dataset(tmp_path):
-    names = syn.write_dataset(tmp_path, n_shapes=2, n_vertices=400, seed=3)
-    assert names == ["shape_000", "shape_001"]
+def test_written_shapes_read_back(tmp_path):
+    names = ["shape_000", "shape_001"]
+    for i, name in enumerate(names):
+        syn.write_shape(tmp_path, name, *syn.make_shape(i, n_vertices=400, seed=3))
     for name in names:
         m = trimesh.load(tmp_path / "off" / f"{name}.off", process=False)
         assert m.is_watertight and abs(len(m.vertices) - 400) <= 40

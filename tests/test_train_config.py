@@ -43,12 +43,12 @@ def test_learning_rate_schedule_values():
     assert learning_rate(n, **cosine) == pytest.approx(lr * floor)
     assert learning_rate(n + 50, **cosine) == pytest.approx(lr * floor)  # past the end: the floor
     assert learning_rate(warm + 1, **cosine) > learning_rate(warm + 2, **cosine)
-    constant = dict(n_steps=n, lr=lr, schedule="constant")
-    assert all(learning_rate(k, **constant) == lr for k in (0, 1, 50, n))  # no warm-up: lr itself
+    constant = dict(n_steps=n, lr=lr, schedule="constant", min_fraction=floor)
+    assert all(learning_rate(k, **constant, warmup_steps=0) == lr for k in (0, 1, 50, n))  # no warm-up: lr itself
     assert learning_rate(3, **constant, warmup_steps=6) == pytest.approx(lr / 2)
     assert learning_rate(6, **constant, warmup_steps=6) == lr == learning_rate(n, **constant, warmup_steps=6)
     with pytest.raises(ValueError, match="lr_schedule"):
-        learning_rate(1, n, lr, schedule="step")
+        learning_rate(1, n, lr, schedule="step", warmup_steps=0, min_fraction=floor)
     with pytest.raises(ValueError, match="lr_schedule"):
         quick_config(lr_schedule="linear")
 

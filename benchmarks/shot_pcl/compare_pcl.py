@@ -29,6 +29,7 @@ sys.path.insert(0, str(REPO))
 
 from surfmnet.geometry.descriptors import shot, shot_local_reference_frames, vertex_normals  # noqa: E402
 from surfmnet.geometry.mesh import normalise, read_mesh_arrays  # noqa: E402
+from surfmnet.specs import PreprocessSpec  # noqa: E402
 
 DEFAULT_TOOL = REPO / "benchmarks" / "bin" / "shot_pcl"
 DESC_LEN = 352
@@ -105,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data-dir", type=Path, default=Path("/work/shared/data/FAUST_r"))
     ap.add_argument("--shapes", nargs="+", default=["000", "001", "010", "050", "099"],
                     help="FAUST_r shape numbers (tr_reg_<NNN>.off)")
-    ap.add_argument("--radius", type=float, default=0.05)
+    ap.add_argument("--radius", type=float, default=PreprocessSpec.shot_radius)
     ap.add_argument("--tool", type=Path, default=DEFAULT_TOOL)
     args = ap.parse_args(argv)
 

@@ -25,7 +25,7 @@ from surfmnet.cache import read_cache, read_h5, require_eigenpairs
 from surfmnet.errors import InputError
 from surfmnet.evaluation.metrics import geodesic_error, summarise_errors
 from surfmnet.fmap.convert import fmap_from_p2p, p2p_from_fmap
-from surfmnet.fmap.layer import project, solve_fmap
+from surfmnet.fmap.layer import FMAP_EPS, project, solve_fmap
 from surfmnet.fmap.refine import icp_refine, zoomout
 from surfmnet.methods.checkpoint import load_model
 from surfmnet.methods.devices import PRECISIONS, describe_device, pick_device, resolve_precision
@@ -34,7 +34,7 @@ from surfmnet.methods.names import parse_method
 from surfmnet.methods.train_data import ShapeTensors, shape_operators
 from surfmnet.methods.tta import adapt, pair_seed
 from surfmnet.networks.diffusionnet import ShapeOperators
-from surfmnet.specs import EvaluationSpec
+from surfmnet.specs import EvaluationSpec, RunSpec
 
 logger = logging.getLogger(__name__)
 
@@ -118,7 +118,7 @@ def fmap_21_from_descriptors(s1: EvalShape, s2: EvalShape, eps: float, k: int | 
     t = lambda a: torch.as_tensor(a, dtype=torch.float64)[None]  # noqa: E731
     A_1 = project(t(s1.evecs[:, :k]), t(s1.mass), t(s1.learned))
     A_2 = project(t(s2.evecs[:, :k]), t(s2.mass), t(s2.learned))
-    if model is not None and getattr(model.config, "fmap_lambda", 0.0) > 0:
+    if model is not None and model.config.fmap_lambda > 0:
         _, C_21 = model.solve_maps(A_1, A_2, t(s1.evals[:k]), t(s2.evals[:k]))
         return C_21[0].numpy()
     return solve_fmap(A_2, A_1, eps)[0].numpy()
@@ -192,8 +192,8 @@ def refined_map(C_21: np.ndarray, s1: EvalShape, s2: EvalShape, refine: str | No
 @single_threaded_blas
 def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_paths: dict[str, str | os.PathLike],
                     geodesic_paths: dict[str, str | os.PathLike], pairs: Sequence[tuple[str, str]],
-                    out_dir: str | os.PathLike, spec: EvaluationSpec | None = None, *, descriptor: str = "shot",
-                    device: str = "auto", progress: bool = True,
+                    out_dir: str | os.PathLike, spec: EvaluationSpec | None = None, *,
+                    descriptor: str = RunSpec.descriptor, device: str = RunSpec.device, progress: bool = True,
                     operator_paths: dict[str, str | os.PathLike] | None = None) -> dict[str, Any]:
     """Maps (and errors where ground truth exists) of one method on the test pairs.
 
@@ -234,7 +234,7 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
         k, eps, in_dim = model.config.k_eig, model.config.fmap_eps, model.config.in_dim
         descriptor = state["train_config"].get("descriptor", descriptor)  # what the network was trained on
     else:
-        k, eps, in_dim = k_eig, 1e-6, None
+        k, eps, in_dim = k_eig, FMAP_EPS, None
     if parsed["optimise"]:
         k = k_eig  # the optimisation needs no trained basis size: any K works on per-vertex descriptors
     diffusion = model is not None and model.config.backbone == "diffusion"
@@ -250,8 +250,8 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
                              "descriptors")
         trained = state.get("train_config", {})
         # batches as the model's training drew them (whole shapes for the diffusion backbone)
-        tta = {"steps": spec.tta_steps, "lr": spec.tta_lr, "batch_size": int(trained.get("batch_size", 1)),
-               "n_samples": int(trained.get("n_samples", model.config.n_samples)),
+        tta = {"steps": spec.tta_steps, "lr": spec.tta_lr, "batch_size": int(trained["batch_size"]),
+               "n_samples": int(trained["n_samples"]),
                "rotate": trained.get("descriptor", descriptor) == "xyz"}
         tensors = {name: shape_tensors(s, model.config.k_eig, dev) for name, s in shapes.items()}
 

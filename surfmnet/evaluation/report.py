@@ -285,7 +285,7 @@ def _read_eval(folder: Path) -> tuple[dict[str, Any], list[dict[str, str]], np.n
 
 def build_report(dataset: str, out_dir: str | os.PathLike, eval_dirs: Mapping[str, Mapping[int, str | os.PathLike]],
                  preprocess_benchmarks: Sequence[str | os.PathLike], geodesic_benchmarks: Sequence[str | os.PathLike],
-                 train_benchmarks: Mapping[str, Mapping[int, str | os.PathLike]], curve_max: float = 0.25,
+                 train_benchmarks: Mapping[str, Mapping[int, str | os.PathLike]], curve_max: float,
                  train_logs: Mapping[str, Mapping[int, str | os.PathLike]] | None = None) -> dict[str, Any]:
     """Assemble ``out_dir`` from the evaluation folders and benchmark files.
 

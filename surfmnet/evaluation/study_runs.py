@@ -12,11 +12,11 @@ from pathlib import Path
 from typing import Any
 
 from surfmnet.evaluation.studies import _NO_STATS, correlation_report, eval_stats
-from surfmnet.specs import EvaluationSpec
+from surfmnet.specs import EvaluationSpec, RunSpec
 
 
 def pair_losses(model_path: str | os.PathLike, caches: Mapping[str, str | os.PathLike],
-                pairs: Sequence[tuple[str, str]], descriptor: str = "shot", seed: int = 0) -> list[float]:
+                pairs: Sequence[tuple[str, str]], descriptor: str = RunSpec.descriptor, seed: int = 0) -> list[float]:
     """The unsupervised loss (weighted E1..E4) of a trained model on each pair, at full resolution.
 
     Needs no ground truth, so it is what a user has to judge a map by; the correlation study
@@ -47,8 +47,8 @@ def pair_losses(model_path: str | os.PathLike, caches: Mapping[str, str | os.Pat
 def evaluate_snapshots(out_json: str | os.PathLike, snapshot_dir: str | os.PathLike, final_model: str | os.PathLike,
                        caches: Mapping[str, str | os.PathLike], geodesics: Mapping[str, str | os.PathLike],
                        pairs: Sequence[tuple[str, str]], work_dir: str | os.PathLike,
-                       spec: EvaluationSpec | None = None, descriptor: str = "shot",
-                       device: str = "auto", operator_paths: Mapping[str, str | os.PathLike] | None = None,
+                       spec: EvaluationSpec | None = None, descriptor: str = RunSpec.descriptor,
+                       device: str = RunSpec.device, operator_paths: Mapping[str, str | os.PathLike] | None = None,
                        ) -> list[dict[str, Any]]:
     """Evaluate every snapshot of a training run, and its final model, on ``pairs``.
 
@@ -84,7 +84,7 @@ def evaluate_snapshots(out_json: str | os.PathLike, snapshot_dir: str | os.PathL
 def correlation_study(out_png: str | os.PathLike, out_json: str | os.PathLike, curve_json: str | os.PathLike,
                       train_log: str | os.PathLike, final_model: str | os.PathLike,
                       caches: Mapping[str, str | os.PathLike], pairs: Sequence[tuple[str, str]], dataset: str,
-                      descriptor: str = "shot", seed: int = 0) -> dict[str, Any]:
+                      descriptor: str = RunSpec.descriptor, seed: int = 0) -> dict[str, Any]:
     """Loss against error from a run's evaluated snapshots (:func:`evaluate_snapshots`), plus the final
     model's loss per validation pair (:func:`pair_losses`) against that pair's error."""
     evals = {int(p["step"]): p["eval"] for p in json.loads(Path(curve_json).read_text())}

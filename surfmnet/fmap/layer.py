@@ -8,6 +8,9 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+#: the least-squares solve's ridge, relative to the largest singular value of ``A_1`` (:func:`solve_fmap`)
+FMAP_EPS = 1e-6
+
 
 def _check_spectral(evecs: Tensor, mass: Tensor, feats: Tensor | None = None) -> None:
     if evecs.ndim != 3:
@@ -71,7 +74,7 @@ def project(evecs: Tensor, mass: Tensor, feats: Tensor) -> Tensor:
     _check_spectral(evecs, mass, feats)
     return (evecs * mass[..., None]).transpose(1, 2) @ feats  # (B, K, V) @ (B, V, D)
 
-def solve_fmap(A_1: Tensor, A_2: Tensor, eps: float = 1e-6) -> Tensor:
+def solve_fmap(A_1: Tensor, A_2: Tensor, eps: float = FMAP_EPS) -> Tensor:
     """Least-squares functional map ``C_12 = argmin_C ||C A_1 - A_2||^2 + lam ||C||^2``.
 
     Transposed, this is the ridge regression ``min ||A_1^T X - A_2^T||^2 + lam ||X||^2`` with

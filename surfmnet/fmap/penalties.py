@@ -227,7 +227,7 @@ def normalised_evals(evals: Tensor) -> Tensor:
 
 
 def coupling_loss(C_12: Tensor, C_21: Tensor, feats_1: Tensor, feats_2: Tensor, evecs_1: Tensor, mass_1: Tensor,
-                  evecs_2: Tensor, mass_2: Tensor, tau: float = 0.07) -> Tensor:
+                  evecs_2: Tensor, mass_2: Tensor, tau: float) -> Tensor:
     """Spatial-spectral coupling (as ULRSSM, Cao et al. 2023): the solved maps should agree with
     the ones induced by soft point maps from feature similarity.
 

@@ -18,7 +18,7 @@ def icp_refine(
     C_12: np.ndarray,
     evecs_1: np.ndarray,
     evecs_2: np.ndarray,
-    n_iters: int = 10,
+    n_iters: int,
     mass_2: np.ndarray | scipy.sparse.spmatrix | None = None,
     dtype: type = np.float64,
     n_samples: int | None = None,

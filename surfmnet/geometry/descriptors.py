@@ -11,6 +11,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from surfmnet.geometry.checks import check_faces, check_verts
+from surfmnet.specs import PreprocessSpec
 
 logger = logging.getLogger(__name__)
 
@@ -305,7 +306,7 @@ def shot(
     faces: np.ndarray,
     radius: float,
     normals: np.ndarray | None = None,
-    n_bins: int = 11,
+    n_bins: int = PreprocessSpec.shot_bins,
     points: np.ndarray | None = None,
 ) -> np.ndarray:
     """SHOT descriptor (Tombari, Salti, Di Stefano, ECCV 2010), as computed by PCL.
@@ -384,7 +385,8 @@ def shot(
 
 
 def hks(
-    evals: np.ndarray, evecs: np.ndarray, n_times: int = 16, times: np.ndarray | None = None, scaled: bool = True
+    evals: np.ndarray, evecs: np.ndarray, n_times: int = PreprocessSpec.hks_times, times: np.ndarray | None = None,
+    scaled: bool = True,
 ) -> np.ndarray:
     """Heat Kernel Signature (Sun, Ovsjanikov, Guibas 2009), as pyFM's ``auto_HKS``.
 
@@ -424,7 +426,8 @@ def hks(
     return out
 
 
-def wks(evals: np.ndarray, evecs: np.ndarray, n_energies: int = 100, sigma_factor: float = 7.0) -> np.ndarray:
+def wks(evals: np.ndarray, evecs: np.ndarray, n_energies: int = PreprocessSpec.wks_energies,
+        sigma_factor: float = 7.0) -> np.ndarray:
     """Wave Kernel Signature (Aubry, Schlickewei, Cremers 2011), as pyFM's ``auto_WKS``.
 
     ``WKS(x, e) = sum_k g_e(lambda_k) phi_k(x)^2 / sum_k g_e(lambda_k)`` with log-energy

@@ -14,6 +14,7 @@ import numpy as np
 
 from surfmnet.errors import InputError
 from surfmnet.geometry.mesh import half_edges, nonmanifold_problem, vertex_components
+from surfmnet.specs import GeodesicsSpec
 
 logger = logging.getLogger(__name__)
 
@@ -183,7 +184,7 @@ def faces_off_nonmanifold_edges(faces: np.ndarray) -> np.ndarray:
 
 
 def hybrid_function(verts: np.ndarray, faces: np.ndarray, radius: float,
-                    subdivisions: int = 0) -> Callable[[int], np.ndarray]:
+                    subdivisions: int = GeodesicsSpec.subdivisions) -> Callable[[int], np.ndarray]:
     """Per-source distances, exact within about ``radius`` of the source, heat beyond.
 
     The heat method on the (subdivided) mesh gives every distance; the faces whose vertices it puts
@@ -210,7 +211,7 @@ def hybrid_function(verts: np.ndarray, faces: np.ndarray, radius: float,
     return hybrid
 
 
-def distance_function(verts: np.ndarray, faces: np.ndarray, method: str, subdivisions: int = 0,
+def distance_function(verts: np.ndarray, faces: np.ndarray, method: str, subdivisions: int = GeodesicsSpec.subdivisions,
                       radius: float | None = None, source: str = "<mesh>") -> Callable[[int], np.ndarray]:
     """A reusable per-source geodesic distance function (one factorisation / set-up, many sources).
 
@@ -270,7 +271,7 @@ def geodesic_distances(
     *,
     method: str,
     progress: bool = False,
-    subdivisions: int = 0,
+    subdivisions: int = GeodesicsSpec.subdivisions,
     radius: float | None = None,
     source: str = "<mesh>",
 ) -> np.ndarray:

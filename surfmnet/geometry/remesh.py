@@ -157,7 +157,7 @@ def _squeeze(verts: np.ndarray, axis: np.ndarray, factor: float) -> np.ndarray:
 
 
 def _remesh_once(verts: np.ndarray, faces: np.ndarray, length: float, iterations: int,
-                 style: str = "isotropic") -> tuple[np.ndarray, np.ndarray]:
+                 style: str = REMESH_STYLES[0]) -> tuple[np.ndarray, np.ndarray]:
     if style == "anisotropic":
         axis = _principal_axis(verts)
         v, f = _remesh_once(_squeeze(verts, axis, 1.0 / ANISOTROPY), faces, length / np.sqrt(ANISOTROPY),
@@ -259,7 +259,7 @@ def remesh(
     *,
     tol: float = 0.05,
     max_tries: int = 6,
-    style: str = "isotropic",
+    style: str = REMESH_STYLES[0],
 ) -> tuple[np.ndarray, np.ndarray]:
     """Remesh a closed surface independently to about ``target_vertices`` vertices.
 
@@ -286,7 +286,7 @@ def remesh(
         Relative vertex-count tolerance at which adjustment stops.
     max_tries : int, default 6
         Maximum number of remeshing runs.
-    style : str, default "isotropic"
+    style : str, default ``REMESH_STYLES[0]`` ("isotropic", the schema's ``remesh.style`` default)
         One of :data:`REMESH_STYLES` (the others give the robustness benchmarks their
         differently sampled meshes).
 

@@ -12,7 +12,7 @@ import scipy.linalg
 import scipy.sparse
 import torch
 
-from surfmnet.fmap.layer import solve_fmap
+from surfmnet.fmap.layer import FMAP_EPS, solve_fmap
 from surfmnet.fmap.penalties import (
     bijectivity_loss,
     laplacian_commutativity_loss,
@@ -36,7 +36,7 @@ def fmap_basic(
     weights: Sequence[float] = (1.0, 1e3, 1e3, 1.0, 1e5),
     n_iters: int = 100,
     e4_channels: np.ndarray | None = None,
-    eps: float = 1e-6,
+    eps: float = FMAP_EPS,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The paper's "Fmap Basic" baseline: optimise C_12 and C_21 directly, no network.
 

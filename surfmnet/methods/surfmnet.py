@@ -17,6 +17,7 @@ import torch.nn as nn
 from torch import Tensor
 
 from surfmnet.fmap.layer import (
+    FMAP_EPS,
     FMAP_MASKS,
     _check_spectral,
     fmap_mask,
@@ -102,7 +103,8 @@ class SurfmnetConfig:
         Spectral basis size K. Inputs with more eigenvectors are truncated to the first K.
     n_samples : int
         Random vertices per shape per training step, drawn independently on each shape
-        (0: every vertex).
+        (0: every vertex). A record: training sets it from its schedule's
+        :attr:`~surfmnet.methods.train_config.TrainConfig.n_samples`.
     weights : tuple of 4 float
         w1..w4 for E1..E4.
     enabled : tuple of 4 bool
@@ -144,7 +146,7 @@ class SurfmnetConfig:
     activation: str = "elu"
     bn_running_stats: bool = False
     k_eig: int = 120
-    n_samples: int = 1500
+    n_samples: int = 0
     weights: tuple = (1e3, 1e3, 1.0, 1e5)
     enabled: tuple = (True, True, True, True)
     e4_fraction: float = 0.2
@@ -152,7 +154,7 @@ class SurfmnetConfig:
     e4_normalise: bool = False
     e3_evals: str = "raw"
     zero_init: bool = False
-    fmap_eps: float = 1e-6
+    fmap_eps: float = FMAP_EPS
 
     def __post_init__(self) -> None:
         self.weights = tuple(float(w) for w in self.weights)

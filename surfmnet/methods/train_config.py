@@ -27,9 +27,9 @@ class TrainConfig:
     n_samples: int = 1500
     checkpoint_every: int = 100
     seed: int = 0
-    descriptor: str = "shot"
-    device: str = "auto"
-    preset: str = "custom"
+    descriptor: str = RunSpec.descriptor
+    device: str = RunSpec.device
+    preset: str = RunSpec.preset
     #: ``float32``, or ``bf16``: the descriptor network under bfloat16 autocast (CPUs with BF16
     #: units, recent GPUs); the map solve and the losses stay in float32; ``auto``: bf16 where the
     #: device computes it natively, else float32 (:func:`~surfmnet.methods.devices.resolve_precision`)
@@ -99,8 +99,8 @@ def configs_from_run(run: RunSpec) -> tuple[SurfmnetConfig, TrainConfig]:
     return SurfmnetConfig(**model), train_config
 
 
-def learning_rate(step: int, n_steps: int, lr: float, schedule: str = "constant", warmup_steps: int = 0,
-                  min_fraction: float = 0.01) -> float:
+def learning_rate(step: int, n_steps: int, lr: float, schedule: str, warmup_steps: int,
+                  min_fraction: float) -> float:
     """The learning rate of optimisation step ``step`` (1..n_steps; 0: before the first).
 
     Linear warm-up ``lr * step / warmup_steps`` up to ``step = warmup_steps``, then ``lr``

@@ -87,7 +87,7 @@ class SpatialGradientFeatures(nn.Module):
 class DiffusionBlock(nn.Module):
     """x + MLP([x, diffuse(x), gradient features(diffuse(x))]): (V, C) -> (V, C)."""
 
-    def __init__(self, width: int, dropout: float = 0.0) -> None:
+    def __init__(self, width: int, dropout: float) -> None:
         super().__init__()
         self.diffusion = LearnedTimeDiffusion(width)
         self.gradient_features = SpatialGradientFeatures(width)
@@ -110,11 +110,13 @@ class DiffusionNet(nn.Module):
     Parameters
     ----------
     in_dim, width, out_dim, n_blocks : int
-        The paper's defaults: width 128, 4 blocks.
+        Input, hidden and output widths, and the number of blocks (the paper's: width 128, 4 blocks;
+        the workflow passes the ``diffusion.model`` section's).
+    dropout : float
+        Dropout probability after each block's first two linear layers (0: none).
     """
 
-    def __init__(self, in_dim: int, width: int = 128, out_dim: int = 128, n_blocks: int = 4,
-                 dropout: float = 0.0) -> None:
+    def __init__(self, in_dim: int, width: int, out_dim: int, n_blocks: int, dropout: float) -> None:
         super().__init__()
         self.first = nn.Linear(in_dim, width)
         self.blocks = nn.ModuleList(DiffusionBlock(width, dropout) for _ in range(n_blocks))

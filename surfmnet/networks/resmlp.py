@@ -47,7 +47,7 @@ class ResidualBlock(nn.Module):
         Start the residual branch at zero, so that the block is ``act(x)``.
     """
 
-    def __init__(self, dim: int, activation: str = "elu", bn_running_stats: bool = False,
+    def __init__(self, dim: int, activation: str, bn_running_stats: bool = False,
                  zero_init: bool = False, hidden: int | None = None) -> None:
         super().__init__()
         if activation not in ACTIVATIONS:
@@ -100,7 +100,7 @@ class DescriptorNet(nn.Module):
         Passed to every :class:`ResidualBlock`.
     """
 
-    def __init__(self, in_dim: int, n_blocks: int = 7, activation: str = "elu",
+    def __init__(self, in_dim: int, n_blocks: int, activation: str,
                  bn_running_stats: bool = False, zero_init: bool = False, hidden: int | None = None) -> None:
         super().__init__()
         self.in_dim = in_dim

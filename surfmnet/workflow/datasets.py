@@ -47,7 +47,8 @@ class Dataset:
     preprocess : the global ``preprocess`` config with this dataset's overrides merged in
     train_from : cross-dataset setting: train the networks on that dataset's shapes instead
     models_from : evaluate that dataset's trained networks (nothing is trained for this one)
-    remesh_style : how to remesh (``surfmnet.geometry.remesh.REMESH_STYLES``)
+    remesh_style : how to remesh (``surfmnet.geometry.remesh.REMESH_STYLES``); None: not remeshed, or
+        ``remesh()``'s own default where the entry was not filled in by the schema
     preset : training preset for this dataset (overrides ``train.preset``)
     """
 
@@ -64,7 +65,7 @@ class Dataset:
     train_from: str | None = None
     preset: str | None = None
     models_from: str | None = None
-    remesh_style: str = "isotropic"
+    remesh_style: str | None = None
     val: list[str] = field(default_factory=list)
 
     def gt_file(self, shape: str) -> Path | None:
@@ -152,7 +153,7 @@ def resolve_dataset(name: str, entry: Mapping[str, Any] | None, data_dir: str | 
         path = root / path
     generator = entry.get("generator")
     if generator is not None:
-        n = int(generator.get("n_shapes", 12))
+        n = int(generator["n_shapes"])  # the schema fills in the generator's defaults
         shapes = {f"shape_{i:03d}": path / "off" / f"shape_{i:03d}.off" for i in range(n)}
     else:
         shapes = find_mesh_files(path)
@@ -183,14 +184,15 @@ def resolve_dataset(name: str, entry: Mapping[str, Any] | None, data_dir: str | 
         train_from=entry.get("train_from"),
         preset=entry.get("preset"),
         models_from=entry.get("models_from"),
-        remesh_style=remesh.get("style", "isotropic"),
+        remesh_style=remesh.get("style"),
     )
 
 
 def resolve_datasets(config: Mapping[str, Any], root: str | Path = ".") -> dict[str, Dataset]:
-    """All datasets: those registered in ``config['datasets']`` plus unregistered folders in ``data_dir``."""
+    """All datasets: those registered in ``config['datasets']`` plus unregistered folders in ``data_dir``
+    (``config``: validated, so its ``data_dir`` is set)."""
     root = Path(root)
-    data_dir = Path(config.get("data_dir", "data"))
+    data_dir = Path(config["data_dir"])
     entries: dict[str, Any] = dict(config.get("datasets") or {})
     folder = data_dir if data_dir.is_absolute() else root / data_dir
     if folder.is_dir():

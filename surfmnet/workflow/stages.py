@@ -24,7 +24,7 @@ logger = logging.getLogger(__name__)
 def prepare_mesh(mesh_path: str | os.PathLike, out_path: str | os.PathLike, *, dataset: str, shape: str,
                  ground_truth: str = "none", gt_path: str | os.PathLike | None = None,
                  remesh_target: int | None = None, laplacian: str, seed: int = 0,
-                 remesh_style: str = "isotropic") -> dict[str, Any]:
+                 remesh_style: str | None = None) -> dict[str, Any]:
     """Load, validate, optionally remesh, and normalise one shape; carry its ground truth.
 
     The ground truth ``corres`` (N,) holds, for template point i, the 0-based vertex of
@@ -45,10 +45,12 @@ def prepare_mesh(mesh_path: str | os.PathLike, out_path: str | os.PathLike, *, d
         from surfmnet.geometry.remesh import remesh
         from surfmnet.geometry.transfer import carry_correspondence
 
-        new_verts, new_faces = remesh(verts, faces, int(remesh_target), seed=seed, style=remesh_style)
+        style = {"style": remesh_style} if remesh_style else {}
+        new_verts, new_faces = remesh(verts, faces, int(remesh_target), seed=seed, **style)
         if corres is not None:
             corres = carry_correspondence(verts, faces, corres, new_verts, new_faces)
-        logger.info("%s: remeshed (%s) %d -> %d vertices", shape, remesh_style, len(verts), len(new_verts))
+        logger.info("%s: remeshed (%s) %d -> %d vertices", shape, remesh_style or "default style", len(verts),
+                    len(new_verts))
         verts, faces = new_verts, new_faces
     verts, centre, scale = normalise(verts, faces)
     datasets: dict[str, np.ndarray] = {"verts": verts, "faces": faces.astype(np.int32)}
@@ -59,7 +61,7 @@ def prepare_mesh(mesh_path: str | os.PathLike, out_path: str | os.PathLike, *, d
         "source_file": str(mesh_path), "source_sha256": file_sha256(mesh_path),
         "area": area, "scale": scale, "centre": centre.tolist(),
         "params": {"ground_truth": ground_truth, "remesh_target": remesh_target, "laplacian": laplacian, "seed": seed,
-                   **({"remesh_style": remesh_style} if remesh_target and remesh_style != "isotropic" else {})},
+                   **({"remesh_style": remesh_style} if remesh_target and remesh_style else {})},
         **info,
     }
     if gt_path is not None and corres is not None:

@@ -40,7 +40,6 @@ __all__ = [
     "random_rigid_motion",
     "make_shape",
     "write_shape",
-    "write_dataset",
 ]
 
 #: number of ground-truth template points (lines of every ``.vts`` file)
@@ -203,9 +202,9 @@ def random_rigid_motion(index: int, seed: int = 0) -> tuple[np.ndarray, np.ndarr
 
 def make_shape(
     index: int,
-    n_vertices: int = 1000,
-    seed: int = 0,
     *,
+    n_vertices: int,
+    seed: int,
     n_samples: int = N_SAMPLES,
     rigid: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -215,9 +214,11 @@ def make_shape(
     ----------
     index : int
         Shape number; with ``seed`` it determines the pose and rigid motion.
-    n_vertices : int, default 1000
-        Target vertex count of the remeshing (result within ~10%).
-    seed : int, default 0
+    n_vertices : int
+        Target vertex count of the remeshing (result within ~10%); the workflow passes the dataset's
+        ``generator.n_vertices`` (schema default 1000).
+    seed : int
+        With ``index``, the pose, the rigid motion and the remeshing's vertex order.
     n_samples : int, default N_SAMPLES
         Number of ground-truth points.
     rigid : bool, default True
@@ -271,28 +272,3 @@ def write_shape(out_dir: str | os.PathLike, name: str, verts: np.ndarray, faces:
     lines.append("".join(f"3 {a} {b} {c_}\n" for a, b, c_ in f))
     _atomic_write_text(out / "off" / f"{name}.off", "".join(lines))
     _atomic_write_text(out / "corres" / f"{name}.vts", "".join(f"{i + 1}\n" for i in c))
-
-
-def write_dataset(out_dir: str | os.PathLike, n_shapes: int = 12, n_vertices: int = 1000, seed: int = 0) -> list[str]:
-    """Generate and write ``n_shapes`` shapes named ``shape_000``, ``shape_001``, ...
-
-    Parameters
-    ----------
-    out_dir : path
-    n_shapes : int, default 12
-    n_vertices : int, default 1000
-    seed : int, default 0
-
-    Returns
-    -------
-    list of str
-        Shape names in order.
-    """
-    names = []
-    for i in range(n_shapes):
-        name = f"shape_{i:03d}"
-        v, f, c = make_shape(i, n_vertices=n_vertices, seed=seed)
-        write_shape(out_dir, name, v, f, c)
-        logger.info("synthetic: wrote %s (%d vertices)", name, len(v))
-        names.append(name)
-    return names

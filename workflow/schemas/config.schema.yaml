@@ -529,6 +529,6 @@ properties:
           type: object
           additionalProperties: false
           properties:
-            n_shapes: {type: integer, minimum: 2}
-            n_vertices: {type: integer, minimum: 200}
-            seed: {type: integer}
+            n_shapes: {type: integer, minimum: 2, default: 12}
+            n_vertices: {type: integer, minimum: 200, default: 1000}
+            seed: {type: integer, default: 0}

@@ -8,4 +8,4 @@ from surfmnet.workflow.glue import run_rule
 
 gen = snakemake.params.generator
 run_rule(snakemake, generate_synthetic_shape, snakemake.params.out_dir, snakemake.params.index,
-         n_vertices=int(gen.get("n_vertices", 1000)), seed=int(gen.get("seed", 0)))
+         n_vertices=int(gen["n_vertices"]), seed=int(gen["seed"]))
