@@ -11,7 +11,6 @@ from surfmnet.evaluation.studies import (
     correlation_report,
     k_sensitivity_report,
     rank_agreement,
-    seed_groups,
     training_report,
 )
 from surfmnet.workflow.study_specs import ABLATION_VARIANTS, describe_schedule
@@ -189,21 +188,3 @@ def test_training_report_ranks_variants_by_their_final_model_and_reads_steps_fro
     with open(out_csv) as fh:
         assert [r["variant"] for r in csv.DictReader(fh)] == ["a", "b"]
     assert out_png.stat().st_size > 0
-
-
-def test_seed_groups_summarise_variants_that_differ_only_in_their_seed(tmp_path):
-    # a (seed 0 by default), a1 and a2 are one configuration over three seeds; b differs in lr; c is a alone
-    # with another schedule (its curve has no step 200)
-    means = {"a": [(100, 0.05), (200, 0.04), (300, 0.030)], "a1": [(100, 0.07), (200, 0.05), (300, 0.032)],
-             "a2": [(100, 0.06), (200, 0.06), (300, 0.034)], "b": [(100, 0.09), (300, 0.03)],
-             "c": [(100, 0.09), (300, 0.02)]}
-    rows = [{"variant": v, "mean": m[-1][1], "curve": json.loads(_curve(tmp_path, v, m).read_text())}
-            for v, m in means.items()]
-    overrides = {"a": {"n_steps": 300}, "a1": {"n_steps": 300, "seed": 1}, "a2": {"seed": 2, "n_steps": 300},
-                 "b": {"lr": 0.003}, "c": {"n_steps": 300, "lr": 0.003, "seed": 1}}
-    groups = seed_groups(rows, overrides, default_seed=0)
-    assert len(groups) == 1 and groups[0]["variants"] == ["a", "a1", "a2"] and groups[0]["seeds"] == [0, 1, 2]
-    assert groups[0]["mean"] == pytest.approx(0.032) and groups[0]["std"] == pytest.approx(0.002)
-    assert sorted(groups[0]["at_step"]) == [100, 200]  # snapshots; the final model is its own entry
-    assert groups[0]["at_step"][100] == pytest.approx((0.06, 0.01))
-    assert seed_groups(rows, overrides, default_seed=5)[0]["seeds"] == [5, 1, 2]

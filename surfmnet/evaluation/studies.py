@@ -19,6 +19,7 @@ import numpy as np
 from surfmnet.atomic import atomic_path
 from surfmnet.cache import read_h5
 from surfmnet.evaluation.metrics import summarise_errors
+from surfmnet.evaluation.seeds import plot_seed_groups, seed_groups, seed_table_lines
 from surfmnet.geometry.mesh import genus
 
 logger = logging.getLogger(__name__)
@@ -284,51 +285,6 @@ def texture_pictures(out_dir: str | os.PathLike, cache_paths: Mapping[str, str |
     return written
 
 
-def seed_groups(rows: Sequence[Mapping[str, Any]], overrides: Mapping[str, Mapping[str, Any]],
-                default_seed: int = 0) -> list[dict[str, Any]]:
-    """Study variants that differ only in their ``seed`` override, grouped: per group, the seeds, and the mean
-    and sample standard deviation over seeds of the final model's mean error and of the error at every step
-    all its curves share. Groups of one variant are left out; a group is named by its first variant."""
-    groups: dict[str, list[Mapping[str, Any]]] = {}
-    for r in rows:
-        fields = {k: v for k, v in overrides.get(r["variant"], {}).items() if k != "seed"}
-        groups.setdefault(json.dumps(fields, sort_keys=True), []).append(r)
-    out = []
-    for members in groups.values():
-        if len(members) < 2:
-            continue
-        by_step = [{p["step"]: p["mean"] for p in m["curve"][:-1]} for m in members]
-        shared = sorted(set.intersection(*(set(b) for b in by_step)))
-        mean, std = _mean_std([m["mean"] for m in members])
-        out.append({"variant": members[0]["variant"], "variants": [m["variant"] for m in members],
-                    "seeds": [int(overrides.get(m["variant"], {}).get("seed", default_seed)) for m in members],
-                    "mean": mean, "std": std, "at_step": {k: _mean_std([b[k] for b in by_step]) for k in shared}})
-    return out
-
-
-def _mean_std(values: Sequence[float]) -> tuple[float, float]:
-    """Mean and sample standard deviation (ddof 1) of two or more values."""
-    a = np.asarray(values, dtype=float)
-    return float(a.mean()), float(a.std(ddof=1))
-
-
-def _seed_lines(groups: Sequence[Mapping[str, Any]]) -> list[str]:
-    """The over-seeds table of :func:`seed_groups` (markdown lines; none without groups)."""
-    if not groups:
-        return []
-    steps = sorted(set().union(*(g["at_step"] for g in groups)))
-    lines = ["", "Over seeds (variants that differ only in `seed`): mean ± standard deviation over seeds of each "
-             "seed's mean error (x 1e-3), of the final model and at each snapshot step.", "",
-             "| variant | seeds | final model | " + " | ".join(f"at {k}" for k in steps) + " |",
-             "|---|---|---|" + "---|" * len(steps)]
-    for g in groups:
-        cells = [f"{1e3 * g['at_step'][k][0]:.1f} ± {1e3 * g['at_step'][k][1]:.1f}" if k in g["at_step"] else ""
-                 for k in steps]
-        lines.append(f"| `{g['variant']}` | {', '.join(map(str, g['seeds']))} | **{1e3 * g['mean']:.1f} ± "
-                     f"{1e3 * g['std']:.1f}** | " + " | ".join(cells) + " |")
-    return lines
-
-
 def training_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, out_png: str | os.PathLike,
                     curves: Mapping[str, str | os.PathLike], overrides: Mapping[str, Mapping[str, Any]],
                     train_logs: Mapping[str, str | os.PathLike], dataset: str, schedule: str = "",
@@ -376,9 +332,14 @@ def training_report(out_md: str | os.PathLike, out_csv: str | os.PathLike, out_p
         lines.append(f"| {r['rank']} | `{r['variant']}` | {_fmt3(r['mean'])} | {_fmt3(r['p95'])} | {_fmt3(r['max'])} "
                      f"| {r['steps']} | {r['model_step']} | {r['minutes']:.1f} | {r['seconds_per_step']:.3f} "
                      f"| `{r['overrides']}` |")
-    lines += _seed_lines(seed_groups(rows, overrides, seed))
+    groups = seed_groups(rows, overrides, seed)
+    lines += seed_table_lines(groups)
     Path(out_md).write_text("\n".join(lines) + "\n")
-    fig, ax = _subplots(figsize=(6.5, 4.2), dpi=120)
+    # with seed groups, a second panel: each group's mean +- std over seeds against steps (machine-independent)
+    fig, axes = _subplots(1, 2 if groups else 1, figsize=(11.5 if groups else 6.5, 4.2), dpi=120, squeeze=False)
+    ax = axes[0][0]
+    if groups:
+        plot_seed_groups(axes[0][1], groups, dataset)
     for r in sorted(rows, key=lambda r: r["rank"]):
         pts = [p for p in r["curve"] if np.isfinite(p["seconds"]) and np.isfinite(p["mean"])]
         ax.plot([p["seconds"] / 60 for p in pts], [p["mean"] for p in pts], "o-", lw=1.4, ms=3,
