@@ -32,7 +32,8 @@ def test_seed_groups_summarise_variants_that_differ_only_in_their_seed(tmp_path)
     groups = seed_groups(rows, overrides, default_seed=0)
     assert len(groups) == 1 and groups[0]["variants"] == ["a", "a1", "a2"] and groups[0]["seeds"] == [0, 1, 2]
     assert groups[0]["mean"] == pytest.approx(0.032) and groups[0]["std"] == pytest.approx(0.002)
-    assert sorted(groups[0]["at_step"]) == [100, 200]  # snapshots; the final model is its own entry
+    assert sorted(groups[0]["at_step"]) == [100, 200, 300]  # the final models are the models at step 300
+    assert groups[0]["at_step"][300] == pytest.approx((groups[0]["mean"], groups[0]["std"]))
     assert groups[0]["at_step"][100] == pytest.approx((0.06, 0.01))
     assert seed_groups(rows, overrides, default_seed=5)[0]["seeds"] == [5, 1, 2]
 

@@ -16,7 +16,7 @@ def seed_groups(rows: Sequence[Mapping[str, Any]], overrides: Mapping[str, Mappi
                 default_seed: int = 0) -> list[dict[str, Any]]:
     """Study variants that differ only in their ``seed`` override, grouped: per group, the seeds, and the mean
     and sample standard deviation over seeds of the final model's mean error and of the error at every step
-    all its curves share. Groups of one variant are left out; a group is named by its first variant."""
+    all its curves share (a snapshot's, or a final model's at its step). Groups of one variant are left out; a group is named by its first variant."""
     groups: dict[str, list[Mapping[str, Any]]] = {}
     for r in rows:
         fields = {k: v for k, v in overrides.get(r["variant"], {}).items() if k != "seed"}
@@ -25,7 +25,8 @@ def seed_groups(rows: Sequence[Mapping[str, Any]], overrides: Mapping[str, Mappi
     for members in groups.values():
         if len(members) < 2:
             continue
-        by_step = [{p["step"]: p["mean"] for p in m["curve"][:-1]} for m in members]
+        # every evaluated model at its step: the snapshots, and the final model (the model at its step too)
+        by_step = [{p["step"]: p["mean"] for p in m["curve"]} for m in members]
         shared = sorted(set.intersection(*(set(b) for b in by_step)))
         mean, std = mean_std([m["mean"] for m in members])
         out.append({"variant": members[0]["variant"], "variants": [m["variant"] for m in members],
