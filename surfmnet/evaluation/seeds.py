@@ -16,7 +16,8 @@ def seed_groups(rows: Sequence[Mapping[str, Any]], overrides: Mapping[str, Mappi
                 default_seed: int = 0) -> list[dict[str, Any]]:
     """Study variants that differ only in their ``seed`` override, grouped: per group, the seeds, and the mean
     and sample standard deviation over seeds of the final model's mean error and of the error at every step
-    all its curves share (a snapshot's, or a final model's at its step). Groups of one variant are left out; a group is named by its first variant."""
+    all its curves share (a snapshot's, or a final model's at its step). Groups of one variant are left
+    out; a group is named by its first variant."""
     groups: dict[str, list[Mapping[str, Any]]] = {}
     for r in rows:
         fields = {k: v for k, v in overrides.get(r["variant"], {}).items() if k != "seed"}
