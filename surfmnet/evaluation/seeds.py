@@ -48,7 +48,7 @@ def seed_table_lines(groups: Sequence[Mapping[str, Any]]) -> list[str]:
         return []
     steps = sorted(set().union(*(g["at_step"] for g in groups)))
     lines = ["", "Over seeds (variants that differ only in `seed`): mean ± standard deviation over seeds of each "
-             "seed's mean error (x 1e-3), of the final model and at each snapshot step.", "",
+             "seed's mean error (x 1e-3), of the final model and at each step every seed was evaluated at.", "",
              "| variant | seeds | final model | " + " | ".join(f"at {k}" for k in steps) + " |",
              "|---|---|---|" + "---|" * len(steps)]
     for g in groups:
