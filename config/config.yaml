@@ -153,6 +153,9 @@ studies:
       batch_2: &batch_2 {<<: *as_preset, batch_size: 2}   # half the pairs per step: half the FLOPs of a step
       batch_2_seed1: {<<: *batch_2, seed: 1}
       batch_2_seed2: {<<: *batch_2, seed: 2}
+      batch_1: &batch_1 {<<: *as_preset, batch_size: 1}   # a quarter of the FLOPs: the fixed-budget trade-off
+      batch_1_seed1: {<<: *batch_1, seed: 1}
+      batch_1_seed2: {<<: *batch_1, seed: 2}
   # results/studies/<d>/diffusion.md: DiffusionNet variants (over `diffusion.model` and `diffusion.preset`),
   # each trained for n_steps steps, no wall-clock budget, and evaluated on every study pair
   diffusion:
