@@ -11,6 +11,7 @@ import scipy.linalg
 import scipy.sparse
 
 from surfmnet.fmap.convert import _check_fmap, fmap_from_p2p, p2p_from_fmap
+from surfmnet.specs import EvaluationSpec
 
 logger = logging.getLogger(__name__)
 
@@ -88,7 +89,7 @@ def zoomout(
     evecs_2: np.ndarray,
     mass_2: np.ndarray | scipy.sparse.spmatrix | None = None,
     k_final: int | None = None,
-    step: int = 1,
+    step: int = EvaluationSpec.zoomout_step,
 ) -> np.ndarray:
     """ZoomOut (Melzi et al. 2019): spectral upsampling from C_12 to a (k_final, k_final) map.
 
@@ -110,7 +111,7 @@ def zoomout(
     k_final : int, optional
         Final basis size, default ``min(K1', K2')``.
     step : int
-        Basis functions added per iteration.
+        Basis functions added per iteration (default: the workflow's ``evaluate.zoomout.step``; pyFM's is 1).
 
     Returns
     -------

@@ -20,6 +20,8 @@ from surfmnet.fmap.penalties import (
     operator_commutativity_loss,
     orthogonality_loss,
 )
+from surfmnet.methods.surfmnet import SurfmnetConfig
+from surfmnet.specs import EvaluationSpec
 
 logger = logging.getLogger(__name__)
 
@@ -33,8 +35,8 @@ def fmap_basic(
     evecs_2: np.ndarray,
     mass_2: np.ndarray,
     evals_2: np.ndarray,
-    weights: Sequence[float] = (1.0, 1e3, 1e3, 1.0, 1e5),
-    n_iters: int = 100,
+    weights: Sequence[float] = (1.0, *SurfmnetConfig.weights),
+    n_iters: int = EvaluationSpec.fmap_basic_iters,
     e4_channels: np.ndarray | None = None,
     eps: float = FMAP_EPS,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -64,9 +66,10 @@ def fmap_basic(
     mass_2 : (V2,) float
     evals_2 : (K2,) float
     weights : 5 floats
-        (w_desc, w1, w2, w3, w4); a zero weight skips the term.
+        (w_desc, w1, w2, w3, w4); a zero weight skips the term. Default: 1 for the descriptor term and
+        SURFMNet's own E1..E4 weights (:class:`~surfmnet.methods.surfmnet.SurfmnetConfig`).
     n_iters : int
-        Maximum L-BFGS iterations.
+        Maximum L-BFGS iterations (default: the workflow's ``evaluate.fmap_basic_iters``).
     e4_channels : (C,) int, optional
         Descriptor channels used in E4 (default all).
     eps : float
