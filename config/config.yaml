@@ -156,6 +156,9 @@ studies:
       batch_1: &batch_1 {<<: *as_preset, batch_size: 1}   # a quarter of the FLOPs: the fixed-budget trade-off
       batch_1_seed1: {<<: *batch_1, seed: 1}
       batch_1_seed2: {<<: *batch_1, seed: 2}
+      batch_1_2000: &batch_1_2000 {<<: *batch_1, n_samples: 2000}   # half the FLOPs: batch_2's, in vertices not pairs
+      batch_1_2000_seed1: {<<: *batch_1_2000, seed: 1}
+      batch_1_2000_seed2: {<<: *batch_1_2000, seed: 2}
   # results/studies/<d>/diffusion.md: DiffusionNet variants (over `diffusion.model` and `diffusion.preset`),
   # each trained for n_steps steps, no wall-clock budget, and evaluated on every study pair
   diffusion:
