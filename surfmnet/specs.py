@@ -32,7 +32,7 @@ class PreprocessSpec:
     @classmethod
     def from_config(cls, preprocess: Mapping[str, Any]) -> PreprocessSpec:
         """From a validated ``preprocess`` section (global, or a dataset's after its overrides), or
-        the part of it a rule depends on (the ``cache`` rule: all but ``geodesics``); a section left
+        the part of it a rule depends on (the ``cache`` rule: ``shot``, ``wks``, ``hks``); a section left
         out keeps the record's default."""
         values: dict[str, Any] = {}
         if "k_eig" in preprocess:

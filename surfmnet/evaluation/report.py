@@ -18,6 +18,7 @@ import numpy as np
 
 from surfmnet.atomic import atomic_path
 from surfmnet.evaluation.metrics import summarise_errors
+from surfmnet.evaluation.seeds import mean_std
 from surfmnet.methods.names import is_method, paper_key, parse_method
 
 logger = logging.getLogger(__name__)
@@ -270,9 +271,7 @@ def seed_statistics(per_seed: Mapping[int, Mapping[str, float]]) -> dict[str, An
     standard deviation over seeds (ddof = 1; 0 for one seed) as ``mean_std``, ``p95_std``, ``max_std``."""
     out: dict[str, Any] = {"n_seeds": len(per_seed), "seeds": {int(k): dict(v) for k, v in per_seed.items()}}
     for key in ("mean", "p95", "max"):
-        values = np.array([st[key] for st in per_seed.values()], dtype=np.float64)
-        out[key] = float(values.mean())
-        out[f"{key}_std"] = float(values.std(ddof=1)) if len(values) > 1 else 0.0
+        out[key], out[f"{key}_std"] = mean_std([st[key] for st in per_seed.values()])
     return out
 
 

@@ -37,9 +37,9 @@ def seed_groups(rows: Sequence[Mapping[str, Any]], overrides: Mapping[str, Mappi
 
 
 def mean_std(values: Sequence[float]) -> tuple[float, float]:
-    """Mean and sample standard deviation (ddof 1) of two or more values."""
+    """Mean and sample standard deviation (ddof 1; 0 for one value) of the values."""
     a = np.asarray(values, dtype=float)
-    return float(a.mean()), float(a.std(ddof=1))
+    return float(a.mean()), float(a.std(ddof=1)) if len(a) > 1 else 0.0
 
 
 def seed_table_lines(groups: Sequence[Mapping[str, Any]]) -> list[str]:

@@ -135,7 +135,8 @@ def compute_spectral(mesh_h5: str | os.PathLike, out_path: str | os.PathLike, *,
 def build_cache(mesh_h5: str | os.PathLike, spectral_h5: str | os.PathLike, out_path: str | os.PathLike,
                 spec: PreprocessSpec) -> dict[str, Any]:
     """Descriptors (SHOT on area-weighted vertex normals, WKS, HKS; ``spec``'s descriptor fields) and the
-    final per-shape cache, which records every preprocessing parameter (``params``)."""
+    final per-shape cache, which records every preprocessing parameter (``params``: the mesh's and spectral
+    files' records, so K and the Laplacian as computed, and ``spec``'s descriptor fields)."""
     t0 = time.perf_counter()
     mesh, mesh_attrs = read_h5(mesh_h5)
     spec_data, spec_attrs = read_h5(spectral_h5, ["mass", "evals", "evecs"])

@@ -85,9 +85,6 @@ rule cache:
         "../envs/surfmnet.yaml"
     params:
         code=code("cache"),
-        # the whole record the cache's attributes carry (k_eig and laplacian: what its spectral input used)
-        k_eig=lambda w: prep(w, "k_eig"),
-        laplacian=lambda w: prep(w, "laplacian"),
         shot=lambda w: prep(w, "shot"),
         wks=lambda w: prep(w, "wks"),
         hks=lambda w: prep(w, "hks"),

@@ -8,6 +8,6 @@ from surfmnet.specs import PreprocessSpec
 from surfmnet.workflow.stages import build_cache
 
 p = snakemake.params
-spec = PreprocessSpec.from_config({"k_eig": p.k_eig, "laplacian": p.laplacian, "shot": p.shot, "wks": p.wks,
-                                   "hks": p.hks})
+# the descriptor part of the record: the spectral file records k_eig and the Laplacian (build_cache)
+spec = PreprocessSpec.from_config({"shot": p.shot, "wks": p.wks, "hks": p.hks})
 run_rule(snakemake, build_cache, snakemake.input.mesh, snakemake.input.spectral, snakemake.output[0], spec)
