@@ -168,6 +168,11 @@ studies:
       as_default: {}
       cosine: {lr_schedule: cosine, warmup_steps: 50}   # the learning rate decayed to 1% by the last step
       dropout: {dropout: 0.5}                    # the reference DiffusionNet's p
+      as_default_seed1: {seed: 1}                # the float32 default and bf16 autocast, over three seeds
+      as_default_seed2: {seed: 2}
+      bf16: &diffusion_bf16 {precision: bf16}
+      bf16_seed1: {<<: *diffusion_bf16, seed: 1}
+      bf16_seed2: {<<: *diffusion_bf16, seed: 2}
 
 datasets:
   synthetic:

@@ -148,6 +148,30 @@ def test_clamped_times_survive_a_state_dict_round_trip(creature):
         assert torch.equal(copy(x, ops), out)
 
 
+def test_bf16_autocast_trains_and_agrees_with_float32(creature):
+    """Under bf16 autocast (``precision: bf16``) a step runs forward and backward, the output is
+    float32's up to bf16 rounding, and every gradient points where float32's does."""
+    verts, faces, _ = creature
+    x, ops = _operators(verts, faces)
+    ops32 = ShapeOperators(*(t.float() for t in (ops.mass, ops.evals, ops.evecs, ops.grad_x, ops.grad_y)))
+    net = _net().float().train()
+    target = torch.randn(len(verts), 24, generator=torch.Generator().manual_seed(2))
+    results = []
+    for dtype in (None, torch.bfloat16):
+        net.zero_grad()
+        with torch.autocast("cpu", dtype=dtype or torch.bfloat16, enabled=dtype is not None):
+            out = net(x.float(), ops32)
+        assert out.dtype == (torch.bfloat16 if dtype else torch.float32)
+        (out.float() - target).square().mean().backward()
+        results.append((out.detach().float(), {n: p.grad.clone() for n, p in net.named_parameters()}))
+    (out_32, grads_32), (out_16, grads_16) = results
+    assert float((out_16 - out_32).norm() / out_32.norm()) < 0.03
+    for name, grad in grads_32.items():
+        assert float(grad.norm()) > 0, name
+        cosine = torch.nn.functional.cosine_similarity(grads_16[name].flatten(), grad.flatten(), dim=0)
+        assert float(cosine) > 0.95, (name, float(cosine))
+
+
 def test_dropout_is_random_in_training_only_and_zero_changes_nothing(creature):
     verts, faces, _ = creature
     x, ops = _operators(verts, faces)

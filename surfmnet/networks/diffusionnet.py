@@ -97,9 +97,12 @@ class DiffusionBlock(nn.Module):
         )
 
     def forward(self, x: Tensor, ops: ShapeOperators) -> Tensor:
-        x_diffused = self.diffusion(x, ops)  # (V, C)
-        g_re = torch.sparse.mm(ops.grad_x, x_diffused)  # (V, C)
-        g_im = torch.sparse.mm(ops.grad_y, x_diffused)  # (V, C)
+        # the spectral projection and the sparse gradients stay in the operators' dtype under
+        # autocast (a bf16 eigenbasis would blur the diffusion; sparse products take one dtype)
+        with torch.autocast(x.device.type, enabled=False):
+            x_diffused = self.diffusion(x.to(ops.evecs.dtype), ops)  # (V, C)
+            g_re = torch.sparse.mm(ops.grad_x, x_diffused)  # (V, C)
+            g_im = torch.sparse.mm(ops.grad_y, x_diffused)  # (V, C)
         features = torch.cat([x, x_diffused, self.gradient_features(g_re, g_im)], dim=-1)  # (V, 3C)
         return x + self.mlp(features)
 
