@@ -50,9 +50,9 @@ presets:
   # cpu_paper: the cpu schedule with the paper's reading of the loss (the `model` section); the base of
   # the training study's variants
   cpu_paper: {batch_size: 4, n_steps: 1000, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 100}
-  # diffusion_cpu: the DiffusionNet methods' schedule (whole shapes, one pair per step; step-bound, so a
-  # seed gives the same model on any machine; docs/results.md, "DiffusionNet backbone")
-  diffusion_cpu: {batch_size: 1, n_steps: 1800, lr: 1.0e-3, n_samples: 0, checkpoint_every: 100}
+  # diffusion_cpu: the DiffusionNet methods' schedule (whole shapes, one pair per step; step-bound; bf16
+  # autocast where the hardware has it, chosen by the diffusion study; docs/results.md, "DiffusionNet backbone")
+  diffusion_cpu: {batch_size: 1, n_steps: 1800, lr: 1.0e-3, n_samples: 0, checkpoint_every: 100, precision: auto}
   # study: the cpu preset's loss and network on a short schedule, for the ablation / K / correlation studies
   study: {<<: *cpu, n_steps: 1500, checkpoint_every: 250}
   quick: {batch_size: 4, n_steps: 250, lr: 1.0e-3, n_samples: 600, k_eig: 30, checkpoint_every: 50}
@@ -168,11 +168,15 @@ studies:
       as_default: {}
       cosine: {lr_schedule: cosine, warmup_steps: 50}   # the learning rate decayed to 1% by the last step
       dropout: {dropout: 0.5}                    # the reference DiffusionNet's p
-      as_default_seed1: {seed: 1}                # the float32 default and bf16 autocast, over three seeds
-      as_default_seed2: {seed: 2}
+      float32: &diffusion_float32 {precision: float32}   # float32 (the preset before it took `auto`) against
+      float32_seed1: {<<: *diffusion_float32, seed: 1}   # bf16 autocast, over three seeds
+      float32_seed2: {<<: *diffusion_float32, seed: 2}
       bf16: &diffusion_bf16 {precision: bf16}
       bf16_seed1: {<<: *diffusion_bf16, seed: 1}
       bf16_seed2: {<<: *diffusion_bf16, seed: 2}
+      batch_2_400: &diffusion_batch_2 {<<: *diffusion_bf16, batch_size: 2, n_steps: 400}   # two pairs per step in
+      batch_2_400_seed1: {<<: *diffusion_batch_2, seed: 1}                                # half the steps: bf16's
+      batch_2_400_seed2: {<<: *diffusion_batch_2, seed: 2}                                # network FLOPs
 
 datasets:
   synthetic:
