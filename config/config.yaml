@@ -160,7 +160,7 @@ studies:
       batch_1_2000_seed1: {<<: *batch_1_2000, seed: 1}
       batch_1_2000_seed2: {<<: *batch_1_2000, seed: 2}
   # results/studies/<d>/diffusion.md: DiffusionNet variants (over `diffusion.model` and `diffusion.preset`),
-  # each trained for n_steps steps, no wall-clock budget, and evaluated on every study pair
+  # each trained for n_steps steps (unless it sets its own), no wall-clock budget, and evaluated on every study pair
   diffusion:
     n_steps: 800
     snapshot_every: 400

@@ -60,7 +60,8 @@ def training_schedule(wildcards, study="training"):
     if study == "training":
         budget, n_pairs = f"{settings['seconds']:g} s per variant", settings["n_pairs"]
     else:
-        budget = f"{settings['n_steps']} steps per variant" if study == "diffusion" else "each variant's own steps"
+        budget = (f"{settings['n_steps']} steps per variant unless it sets its own" if study == "diffusion"
+                  else "each variant's own steps")
         n_pairs = len(study_pairs(dataset_of(wildcards)))
     return (
         f"from preset `{chosen['name']}` ({chosen['batch_size']} pairs x {chosen['n_samples']} vertices, "
@@ -415,9 +416,9 @@ def study_overrides(study, variant):
         # steps (not wall-clock) end every variant: a decaying learning rate needs its n_steps
         return dict(config["studies"]["schedule"]["variants"][variant])
     if study == "diffusion":
-        # the same steps for every variant, whatever the load: no wall-clock budget
+        # the same steps for every variant that names none, whatever the load: no wall-clock budget
         settings = config["studies"]["diffusion"]
-        return dict(settings["variants"][variant], n_steps=settings["n_steps"], max_seconds=None)
+        return {"n_steps": settings["n_steps"], **settings["variants"][variant], "max_seconds": None}
     if study == "correlation":
         return {}
     raise ValueError(f"unknown study {study!r}")
