@@ -60,8 +60,11 @@ def training_schedule(wildcards, study="training"):
     if study == "training":
         budget, n_pairs = f"{settings['seconds']:g} s per variant", settings["n_pairs"]
     else:
-        budget = (f"{settings['n_steps']} steps per variant unless it sets its own" if study == "diffusion"
-                  else "each variant's own steps")
+        budget = (
+            f"{settings['n_steps']} steps per variant unless it sets its own"
+            if study == "diffusion"
+            else "each variant's own steps"
+        )
         n_pairs = len(study_pairs(dataset_of(wildcards)))
     return (
         f"from preset `{chosen['name']}` ({chosen['batch_size']} pairs x {chosen['n_samples']} vertices, "
