@@ -50,9 +50,9 @@ presets:
   # cpu_paper: the cpu schedule with the paper's reading of the loss (the `model` section); the base of
   # the training study's variants
   cpu_paper: {batch_size: 4, n_steps: 1000, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 100}
-  # diffusion_cpu: the DiffusionNet methods' schedule (whole shapes, one pair per step; step-bound; bf16
-  # autocast where the hardware has it, chosen by the diffusion study; docs/results.md, "DiffusionNet backbone")
-  diffusion_cpu: {batch_size: 1, n_steps: 1800, lr: 1.0e-3, n_samples: 0, checkpoint_every: 100, precision: auto}
+  # diffusion_cpu: the DiffusionNet methods' schedule (whole shapes, two pairs per step; step-bound; bf16
+  # autocast where the hardware has it; both chosen by the diffusion study; docs/results.md, "DiffusionNet backbone")
+  diffusion_cpu: {batch_size: 2, n_steps: 900, lr: 1.0e-3, n_samples: 0, checkpoint_every: 100, precision: auto}
   # study: the cpu preset's loss and network on a short schedule, for the ablation / K / correlation studies
   study: {<<: *cpu, n_steps: 1500, checkpoint_every: 250}
   quick: {batch_size: 4, n_steps: 250, lr: 1.0e-3, n_samples: 600, k_eig: 30, checkpoint_every: 50}
