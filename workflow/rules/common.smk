@@ -29,6 +29,11 @@ from surfmnet.workflow.settings import (  # noqa: E402
 )
 from surfmnet.workflow.study_specs import ABLATION_VARIANTS, describe_schedule, variant_slug  # noqa: E402
 from surfmnet.specs import EvaluationSpec, RunSpec  # noqa: E402
+from surfmnet.workflow.scheduling import coalesce_reevaluation_timers  # noqa: E402
+
+# one pending scheduler wake-up instead of one more per finished job, and none that holds the process
+# open at exit (docs/design/workflow_stages.md, "The scheduler's timers")
+coalesce_reevaluation_timers()
 
 check_config(config)
 
