@@ -69,3 +69,27 @@ def test_validation_split_is_held_out_from_selection_and_joins_the_final_sub_tra
 def test_overlapping_split_ranges_are_an_error_naming_both(tmp_path, split):
     with pytest.raises(ValueError, match="overlap"):
         resolve_dataset("syn", {"generator": {"n_shapes": 10}, "split": split}, tmp_path)
+
+
+def test_a_dataset_over_another_folder_with_the_same_preprocessing_reads_its_files(tmp_path):
+    from surfmnet.workflow.datasets import preprocessing_homes, resolve_datasets
+
+    for name in ("blobs", "other"):
+        folder = tmp_path / "data" / name / "off"
+        folder.mkdir(parents=True)
+        for i in range(3):
+            trimesh.creation.icosphere(1).export(folder / f"b{i}.off")
+    (tmp_path / "link").symlink_to(tmp_path / "data" / "blobs")
+    preprocess = {"k_eig": 40, "geodesics": {"method": "hybrid", "radius": 0.1}}
+    config = {"data_dir": "data", "preprocess": preprocess, "datasets": {
+        "blobs": {"ground_truth": "identity", "split": {"train": [0, 2], "test": [2, 3]}},
+        "cross": {"path": "link", "ground_truth": "identity", "models_from": "blobs", "split": {"test": [2, 3]}},
+        "other": {"ground_truth": "identity", "models_from": "blobs"},                  # another folder
+        "finer": {"path": "data/blobs", "ground_truth": "identity", "models_from": "blobs",
+                  "preprocess": {"geodesics": {"radius": 0.2}}},
+        "remeshed": {"path": "data/blobs", "ground_truth": "identity", "models_from": "blobs",
+                     "remesh": {"target_vertices": 300}},
+        "no_truth": {"path": "data/blobs", "ground_truth": "none", "models_from": "blobs"}}}
+    homes = preprocessing_homes(resolve_datasets(config, root=tmp_path))
+    assert homes == {"blobs": "blobs", "cross": "blobs", "other": "other", "finer": "finer",
+                     "remeshed": "remeshed", "no_truth": "no_truth"}

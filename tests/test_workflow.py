@@ -421,6 +421,28 @@ def test_cross_dataset_setting_trains_on_the_other_dataset(tmp_path):
     assert "results/cache/synthetic/shape_000.h5" in out and "results/cache/cross/blob0.h5" not in out
 
 
+def test_a_cross_dataset_setting_over_another_folder_reuses_its_preprocessing(tmp_path):
+    import trimesh
+
+    config = small_config()
+    config["datasets"]["blobs"] = {"ground_truth": "identity", "split": {"train": [0, 2], "test": [2, 4]}}
+    config["datasets"]["blobs_again"] = {"path": "data/blobs", "ground_truth": "identity", "models_from": "blobs",
+                                         "split": {"test": [2, 4]}}
+    config["datasets"]["blobs_finer"] = {**config["datasets"]["blobs_again"],
+                                         "preprocess": {"geodesics": {"radius": 0.2}}}
+    project = make_project(tmp_path, config)
+    (project / "data" / "blobs" / "off").mkdir(parents=True)
+    for i in range(4):
+        trimesh.creation.icosphere(2).export(project / "data" / "blobs" / "off" / f"blob{i}.off")
+    out = snakemake(project, "-n", "results/eval/blobs_again/seed0/surfmnet_all").stdout
+    inputs = planned_inputs(out)
+    assert "results/cache/blobs/blob2.h5" in inputs["evaluate"] and "results/geodesics/blobs/blob3.h5" in inputs["evaluate"]
+    assert "results/mesh/blobs_again/" not in out and "results/cache/blobs_again/" not in out
+    # another preprocessing setting is not the same files: that dataset builds its own
+    out = snakemake(project, "-n", "results/eval/blobs_finer/seed0/surfmnet_all").stdout
+    assert "results/geodesics/blobs_finer/blob3.h5" in planned_inputs(out)["evaluate"]
+
+
 def planned_resources(proc_stdout: str) -> dict[str, dict[str, str]]:
     """The resources of the first planned job of each rule, from a dry run's output, with its
     ``threads`` (a dry run prints them only above one)."""

@@ -8,6 +8,7 @@ defaults: every shape is used for training and testing, ground truth where ``.vt
 
 from __future__ import annotations
 
+import json
 import logging
 import re
 from collections.abc import Mapping
@@ -186,6 +187,22 @@ def resolve_dataset(name: str, entry: Mapping[str, Any] | None, data_dir: str | 
         models_from=entry.get("models_from"),
         remesh_style=remesh.get("style"),
     )
+
+
+def preprocessing_key(ds: Dataset) -> str:
+    """What a dataset's per-shape files (mesh, spectral, cache, operators, geodesics) depend on: the mesh
+    and ground-truth folder, the ground-truth kind, the remeshing and the resolved ``preprocess`` section."""
+    return json.dumps({"path": str(ds.path.resolve()), "ground_truth": ds.ground_truth,
+                       "remesh": [ds.remesh_target, ds.remesh_style], "generator": ds.generator,
+                       "preprocess": ds.preprocess}, sort_keys=True, default=str)
+
+
+def preprocessing_homes(datasets: Mapping[str, Dataset]) -> dict[str, str]:
+    """Each dataset's name -> the dataset whose per-shape files it reads: the first (in ``datasets``' order)
+    with the same :func:`preprocessing_key`, so that a cross-dataset setting over another dataset's folder
+    (``models_from`` / ``train_from``) reuses that dataset's preprocessing instead of repeating it."""
+    first: dict[str, str] = {}
+    return {name: first.setdefault(preprocessing_key(ds), name) for name, ds in datasets.items()}
 
 
 def resolve_datasets(config: Mapping[str, Any], root: str | Path = ".") -> dict[str, Dataset]:

@@ -18,7 +18,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 # modules are imported here: every Snakemake invocation (and every cluster job) parses this file.
 sys.path.insert(0, str(Path(workflow.basedir).parent))
 from surfmnet.workflow.codeversion import code_version  # noqa: E402
-from surfmnet.workflow.datasets import NAME_PATTERN, resolve_datasets  # noqa: E402
+from surfmnet.workflow.datasets import NAME_PATTERN, preprocessing_homes, resolve_datasets  # noqa: E402
 from surfmnet.methods.names import METHOD_PATTERN, parse_method  # noqa: E402
 from surfmnet.workflow.settings import (  # noqa: E402
     basis_sizes,
@@ -39,6 +39,8 @@ check_config(config)
 
 DATASETS = resolve_datasets(config, root=".")
 GENERATED = [name for name, d in DATASETS.items() if d.generator is not None]
+# a dataset over another's folder with the same preprocessing reads that dataset's per-shape files
+HOMES = preprocessing_homes(DATASETS)
 SETTINGS = ("sub", "all")
 REFINEMENTS = ("", "_icp")
 SEEDS = list(config["train"]["seeds"])
@@ -158,7 +160,7 @@ def monitor_operators(wildcards, run):
 
 
 def operator_files(dataset, shapes):
-    return [f"results/operators/{dataset}/{s}.h5" for s in shapes]
+    return [f"results/operators/{HOMES[dataset]}/{s}.h5" for s in shapes]
 
 
 def operator_input(wildcards):
@@ -229,7 +231,7 @@ def surfmnet_operators(wildcards):
 
 
 def cache_files(dataset, shapes):
-    return [f"results/cache/{dataset}/{s}.h5" for s in shapes]
+    return [f"results/cache/{HOMES[dataset]}/{s}.h5" for s in shapes]
 
 
 def remeshing_meshes(wildcards):
@@ -239,11 +241,11 @@ def remeshing_meshes(wildcards):
 
 
 def dijkstra_files(dataset, shapes):
-    return [f"results/geodesics_dijkstra/{dataset}/{s}.h5" for s in shapes]
+    return [f"results/geodesics_dijkstra/{HOMES[dataset]}/{s}.h5" for s in shapes]
 
 
 def geodesic_files(dataset, shapes):
-    return [f"results/geodesics/{dataset}/{s}.h5" for s in shapes]
+    return [f"results/geodesics/{HOMES[dataset]}/{s}.h5" for s in shapes]
 
 
 def evaluated_shapes(ds):
@@ -392,11 +394,13 @@ def report_inputs(w):
         "train_benchmarks": [f"results/benchmarks/{source}/train/seed{s}/{m}.tsv" for m, s in trained_runs(ds)],
         "train_logs": [f"results/models/{source}/seed{s}/{m}.csv" for m, s in trained_runs(ds)],
         "preprocess_benchmarks": [
-            f"results/benchmarks/{w.dataset}/{rule}/{s}.tsv"
+            f"results/benchmarks/{HOMES[w.dataset]}/{rule}/{s}.tsv"
             for s in built_shapes(ds)
             for rule in ("prepare_mesh", "spectral", "cache")
         ],
-        "geodesic_benchmarks": [f"results/benchmarks/{w.dataset}/geodesics/{s}.tsv" for s in evaluated_shapes(ds)],
+        "geodesic_benchmarks": [
+            f"results/benchmarks/{HOMES[w.dataset]}/geodesics/{s}.tsv" for s in evaluated_shapes(ds)
+        ],
     }
 
 
