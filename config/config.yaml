@@ -177,6 +177,9 @@ studies:
       batch_2_400: &diffusion_batch_2 {<<: *diffusion_bf16, batch_size: 2, n_steps: 400}   # two pairs per step in
       batch_2_400_seed1: {<<: *diffusion_batch_2, seed: 1}                                # half the steps: bf16's
       batch_2_400_seed2: {<<: *diffusion_batch_2, seed: 2}                                # network FLOPs
+      resolvent: &diffusion_resolvent {<<: *diffusion_batch_2, fmap_mask: resolvent}   # ULRSSM's mask in the
+      resolvent_seed1: {<<: *diffusion_resolvent, seed: 1}                                # solve, against
+      resolvent_seed2: {<<: *diffusion_resolvent, seed: 2}                                # batch_2_400's Laplacian one
 
 datasets:
   synthetic:
