@@ -15,6 +15,10 @@ def test_a_shorter_preset_or_no_cap_keeps_the_preset():
     assert capped_steps({"n_steps": 10, "max_seconds": 300}, None) == {"n_steps": 10, "max_seconds": 300}
 
 
+def test_the_fmnet_schedule_drops_restarts_that_its_cap_could_not_hold():
+    assert capped_steps({"n_steps": 900, "restarts": 3, "restart_steps": 100}, 50) == {"n_steps": 50}
+
+
 def _config(**evaluate):
     return {"model": {"k_eig": 120, "diffusion_k": 128},
             "evaluate": {"fmap_k": None, "zoomout": {"k_final": 120}, **evaluate},

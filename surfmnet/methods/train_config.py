@@ -49,6 +49,12 @@ class TrainConfig:
     monitor_every: int = 0
     #: stop after this many validation evaluations without improvement (0: never stop early)
     patience: int = 0
+    #: candidate seeds trained ``restart_steps`` steps each; the one with the lowest unsupervised loss on
+    #: fixed training pairs goes on to ``n_steps`` (1: one seed, no screening;
+    #: :mod:`~surfmnet.methods.restarts`)
+    restarts: int = 1
+    #: the steps each candidate of ``restarts`` trains before the choice
+    restart_steps: int = 0
 
     def __post_init__(self) -> None:
         if self.precision not in PRECISION_CHOICES:
@@ -57,9 +63,14 @@ class TrainConfig:
             raise ValueError(f"n_samples must be >= 0 (0: every vertex), got {self.n_samples}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
-        for name in ("warmup_steps", "monitor_every", "patience"):
+        for name in ("warmup_steps", "monitor_every", "patience", "restart_steps"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.restarts < 1:
+            raise ValueError(f"restarts must be >= 1 (1: no screening), got {self.restarts}")
+        if self.restarts > 1 and not 0 < self.restart_steps < self.n_steps:
+            raise ValueError(f"restarts = {self.restarts} needs 0 < restart_steps < n_steps = {self.n_steps}, "
+                             f"got restart_steps = {self.restart_steps}")
         if not 0.0 <= self.lr_min_fraction <= 1.0:
             raise ValueError(f"lr_min_fraction must be in [0, 1], got {self.lr_min_fraction}")
 

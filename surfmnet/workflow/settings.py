@@ -23,8 +23,9 @@ def named_preset(config: Mapping[str, Any], name: str, key: str) -> dict[str, An
 
 
 def capped_steps(preset: Mapping[str, Any], max_steps: int | None) -> dict[str, Any]:
-    """``preset`` with at most ``max_steps`` steps (None: unchanged); its other fields stay."""
-    schedule = dict(preset)
+    """``preset`` with at most ``max_steps`` steps (None: unchanged) and no restarts (the supervised
+    FMNet baseline trains its one seed); its other fields stay."""
+    schedule = {k: v for k, v in preset.items() if k not in ("restarts", "restart_steps")}
     if max_steps is not None:
         schedule["n_steps"] = min(int(schedule["n_steps"]), int(max_steps))
     return schedule

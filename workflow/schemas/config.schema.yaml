@@ -198,6 +198,18 @@ $defs:
         description: >-
           with monitor_every, stop after this many evaluations in a row without a lower val_total (0 - never stop
           early; max_seconds stays the hard cap either way)
+      restarts:
+        type: integer
+        minimum: 1
+        description: >-
+          candidate seeds (the run's seed, then seed + 1000, seed + 2000, ...) each trained for restart_steps steps;
+          the one with the lowest unsupervised loss (no ground truth) on fixed pairs of the training shapes goes on
+          to n_steps, the others are dropped (1 - one seed, no screening; costs (restarts - 1) x restart_steps steps)
+      restart_steps:
+        type: integer
+        minimum: 0
+        description: >-
+          with restarts > 1, the steps each candidate trains before the choice (0 < restart_steps < n_steps)
   overrides:
     # what a preset or a study variant may set: any model or schedule field, nothing else (no defaults here)
     type: object
@@ -284,6 +296,8 @@ properties:
         lr_min_fraction: {default: 0.01}
         monitor_every: {default: 0}
         patience: {default: 0}
+        restarts: {default: 1}
+        restart_steps: {default: 0}
   model:
     description: the SURFMNet network and loss (the `paper` reading by default)
     $ref: "#/$defs/model"
