@@ -73,7 +73,7 @@ diffusion:
   preset: diffusion_cpu
   model: {backbone: diffusion, n_blocks: 4, width: 128, out_dim: 128, diffusion_k: 128, k_eig: 80,
           enabled: [true, true, true, false], e3_evals: normalised, weights: [1.0e+3, 1.0e+3, 1.0e+3, 1.0e+5],
-          fmap_lambda: 0.01, coupling_weight: 1000.0, coupling_samples: 2500}
+          fmap_lambda: 0.01, coupling_weight: 1000.0, coupling_samples: 1000}
 
 evaluate:
   # opt-in (costly per pair on a CPU; timings in docs/results.md): `_zo` (ZoomOut), the baselines fmap_basic,
@@ -165,13 +165,14 @@ studies:
     n_steps: 800
     snapshot_every: 400
     variants:
-      as_default: {}
-      cosine: {lr_schedule: cosine, warmup_steps: 50}   # the learning rate decayed to 1% by the last step
-      dropout: {dropout: 0.5}                    # the reference DiffusionNet's p
-      float32: &diffusion_float32 {precision: float32}   # float32 (the preset before it took `auto`) against
+      # the arms up to `resolvent` ran with the coupling term on 2500 samples (the default until coupling_1000)
+      as_default: {coupling_samples: 2500}                            # the diffusion section of 2026-12-18
+      cosine: {coupling_samples: 2500, lr_schedule: cosine, warmup_steps: 50}   # the rate decayed to 1% by the end
+      dropout: {coupling_samples: 2500, dropout: 0.5}                 # the reference DiffusionNet's p
+      float32: &diffusion_float32 {coupling_samples: 2500, precision: float32}   # float32 (before `auto`) against
       float32_seed1: {<<: *diffusion_float32, seed: 1}   # bf16 autocast, over three seeds
       float32_seed2: {<<: *diffusion_float32, seed: 2}
-      bf16: &diffusion_bf16 {precision: bf16}
+      bf16: &diffusion_bf16 {coupling_samples: 2500, precision: bf16}
       bf16_seed1: {<<: *diffusion_bf16, seed: 1}
       bf16_seed2: {<<: *diffusion_bf16, seed: 2}
       batch_2_400: &diffusion_batch_2 {<<: *diffusion_bf16, batch_size: 2, n_steps: 400}   # two pairs per step in
@@ -180,6 +181,15 @@ studies:
       resolvent: &diffusion_resolvent {<<: *diffusion_batch_2, fmap_mask: resolvent}   # ULRSSM's mask in the
       resolvent_seed1: {<<: *diffusion_resolvent, seed: 1}                                # solve, against
       resolvent_seed2: {<<: *diffusion_resolvent, seed: 2}                                # batch_2_400's Laplacian one
+      coupling_1000: &diffusion_coupling {<<: *diffusion_batch_2, coupling_samples: 1000}   # the coupling term on
+      coupling_1000_seed1: {<<: *diffusion_coupling, seed: 1}                                # 1000 samples, not
+      coupling_1000_seed2: {<<: *diffusion_coupling, seed: 2}                                # 2500
+      restarts: &diffusion_restarts {<<: *diffusion_coupling, restarts: 3, restart_steps: 100}   # 3 seeds x 100
+      restarts_seed1: {<<: *diffusion_restarts, seed: 1}                                        # steps, the lowest
+      restarts_seed2: {<<: *diffusion_restarts, seed: 2}                                        # loss goes on
+      resolvent_restarts: &diffusion_resolvent_restarts {<<: *diffusion_restarts, fmap_mask: resolvent}
+      resolvent_restarts_seed1: {<<: *diffusion_resolvent_restarts, seed: 1}
+      resolvent_restarts_seed2: {<<: *diffusion_resolvent_restarts, seed: 2}
 
 datasets:
   synthetic:
