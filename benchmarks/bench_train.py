@@ -92,6 +92,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
     parser.add_argument("--branch-width", type=int, default=None,
                         help="the residual MLP's branch_width (default: the preset's; 0: the paper's block)")
+    parser.add_argument("--coupling-samples", type=int, default=None,
+                        help="the DiffusionNet coupling term's sampled vertices (default: the config's; 0: every vertex)")
     parser.add_argument("--backbone", choices=["resmlp", "diffusion"], default=None,
                         help="default: diffusion for the config's diffusion.preset, else resmlp")
     args = parser.parse_args()
@@ -105,6 +107,8 @@ def main() -> None:
                  ) == "diffusion"
     fields = diffusion_fields(config) if diffusion else config["model"]
     overrides = {} if args.branch_width is None else {"branch_width": args.branch_width}
+    if args.coupling_samples is not None:
+        overrides["coupling_samples"] = args.coupling_samples
     cfg, tcfg = configs_from_run(RunSpec.from_config(fields, preset, overrides, device="cpu"))
     if diffusion:  # the network keeps its input's width (as training does): the WKS energies
         cfg = SurfmnetConfig.from_dict({**cfg.to_dict(), "in_dim": int(config["preprocess"]["wks"]["n_energies"])})
@@ -119,7 +123,8 @@ def main() -> None:
         mm_shape = (N, cfg.width)
         print(f"threads {torch.get_num_threads()}, preset {args.preset}: DiffusionNet, batch {B} pairs of whole "
               f"shapes ({V} vertices), K={cfg.k_eig}, D={D}, width {cfg.width}, {cfg.n_blocks} blocks, "
-              f"diffusion K={cfg.diffusion_k}")
+              f"diffusion K={cfg.diffusion_k}, coupling on {cfg.coupling_samples or 'every'} vertices"
+              f"{'' if cfg.coupling_weight > 0 else ' (off)'}")
     else:
         H = cfg.branch_width or D  # each block: D -> H -> D
         flops_net = 3 * cfg.n_blocks * 2 * (2 * N * D * H)
