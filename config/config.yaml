@@ -51,8 +51,10 @@ presets:
   # the training study's variants
   cpu_paper: {batch_size: 4, n_steps: 1000, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 100}
   # diffusion_cpu: the DiffusionNet methods' schedule (whole shapes, two pairs per step; step-bound; bf16
-  # autocast where the hardware has it; both chosen by the diffusion study; docs/results.md, "DiffusionNet backbone")
-  diffusion_cpu: {batch_size: 2, n_steps: 900, lr: 1.0e-3, n_samples: 0, checkpoint_every: 100, precision: auto}
+  # autocast where the hardware has it; three candidate seeds of 100 steps, the lowest unsupervised loss going on;
+  # all chosen by the diffusion study; docs/results.md, "The diffusion study")
+  diffusion_cpu: {batch_size: 2, n_steps: 900, lr: 1.0e-3, n_samples: 0, checkpoint_every: 100, precision: auto,
+                  restarts: 3, restart_steps: 100}
   # study: the cpu preset's loss and network on a short schedule, for the ablation / K / correlation studies
   study: {<<: *cpu, n_steps: 1500, checkpoint_every: 250}
   quick: {batch_size: 4, n_steps: 250, lr: 1.0e-3, n_samples: 600, k_eig: 30, checkpoint_every: 50}
@@ -73,7 +75,7 @@ diffusion:
   preset: diffusion_cpu
   model: {backbone: diffusion, n_blocks: 4, width: 128, out_dim: 128, diffusion_k: 128, k_eig: 80,
           enabled: [true, true, true, false], e3_evals: normalised, weights: [1.0e+3, 1.0e+3, 1.0e+3, 1.0e+5],
-          fmap_lambda: 0.01, coupling_weight: 1000.0, coupling_samples: 1000}
+          fmap_lambda: 0.01, fmap_mask: resolvent, coupling_weight: 1000.0, coupling_samples: 1000}
 
 evaluate:
   # opt-in (costly per pair on a CPU; timings in docs/results.md): `_zo` (ZoomOut), the baselines fmap_basic,
@@ -165,14 +167,15 @@ studies:
     n_steps: 800
     snapshot_every: 400
     variants:
-      # the arms up to `resolvent` ran with the coupling term on 2500 samples (the default until coupling_1000)
-      as_default: {coupling_samples: 2500}                            # the diffusion section of 2026-12-18
-      cosine: {coupling_samples: 2500, lr_schedule: cosine, warmup_steps: 50}   # the rate decayed to 1% by the end
-      dropout: {coupling_samples: 2500, dropout: 0.5}                 # the reference DiffusionNet's p
-      float32: &diffusion_float32 {coupling_samples: 2500, precision: float32}   # float32 (before `auto`) against
+      # the arms up to `resolvent` ran with the defaults of their day, pinned here so that they reproduce: the
+      # coupling term on 2500 samples, the Laplacian mask, one seed (no restarts)
+      as_default: &diffusion_then {coupling_samples: 2500, fmap_mask: laplacian, restarts: 1}   # of 2026-12-18
+      cosine: {<<: *diffusion_then, lr_schedule: cosine, warmup_steps: 50}   # the rate decayed to 1% by the end
+      dropout: {<<: *diffusion_then, dropout: 0.5}                 # the reference DiffusionNet's p
+      float32: &diffusion_float32 {<<: *diffusion_then, precision: float32}   # float32 (before `auto`) against
       float32_seed1: {<<: *diffusion_float32, seed: 1}   # bf16 autocast, over three seeds
       float32_seed2: {<<: *diffusion_float32, seed: 2}
-      bf16: &diffusion_bf16 {coupling_samples: 2500, precision: bf16}
+      bf16: &diffusion_bf16 {<<: *diffusion_then, precision: bf16}
       bf16_seed1: {<<: *diffusion_bf16, seed: 1}
       bf16_seed2: {<<: *diffusion_bf16, seed: 2}
       batch_2_400: &diffusion_batch_2 {<<: *diffusion_bf16, batch_size: 2, n_steps: 400}   # two pairs per step in
