@@ -255,7 +255,7 @@ def prepare_run(cache_paths: Sequence[str | os.PathLike], model_config: Surfmnet
 def screen_restarts(cache_paths: Sequence[str | os.PathLike], model_config: SurfmnetConfig,
                     train_config: TrainConfig, resume_path: str | os.PathLike, log_csv: str | os.PathLike,
                     operator_paths: Sequence[str | os.PathLike] | None = None,
-                    progress: bool = True) -> dict[str, Any]:
+                    progress: bool = True) -> tuple[dict[str, Any], list[ShapeTensors] | None]:
     """Train each candidate seed of ``train_config.restarts`` for ``restart_steps`` steps, score
     it by its unsupervised loss on fixed pairs of the training shapes (no ground truth; the same
     pairs and vertex samples for every candidate), and make the lowest one's checkpoint the run's
@@ -269,7 +269,9 @@ def screen_restarts(cache_paths: Sequence[str | os.PathLike], model_config: Surf
 
     Returns
     -------
-    The record: ``scores`` (seed -> score), ``seed`` (the chosen one), ``seconds``.
+    record : ``scores`` (seed -> score), ``seed`` (the chosen one), ``seconds``
+    shapes : the training shapes as loaded for the candidates, for the run that goes on (None when no
+        candidate trained in this call)
     """
     resume_path = Path(resume_path)
     key = {"model": model_config.to_dict(),
@@ -277,7 +279,7 @@ def screen_restarts(cache_paths: Sequence[str | os.PathLike], model_config: Surf
     record_path = restarts.record_file(resume_path)
     record = restarts.read_record(record_path, key)
     if record["seed"] is not None:
-        return record
+        return record, None
     seeds = restarts.candidate_seeds(train_config.seed, train_config.restarts)
     shapes = None
     for index, seed in enumerate(seeds):
@@ -306,7 +308,7 @@ def screen_restarts(cache_paths: Sequence[str | os.PathLike], model_config: Surf
     record["seed"] = chosen
     restarts.write_record(record_path, record)
     logger.info("restarts: seed %d goes on to step %d", chosen, train_config.n_steps)
-    return record
+    return record, shapes
 
 
 def train(cache_paths: Sequence[str | os.PathLike], model_out: str | os.PathLike, log_csv: str | os.PathLike,
@@ -350,23 +352,23 @@ def train(cache_paths: Sequence[str | os.PathLike], model_out: str | os.PathLike
     written checkpoint's ``extra``; that checkpoint's ``step`` is ``best_step`` with monitoring
     (the step of its weights), else the last step.
     """
-    screening = None
+    screening, shapes = None, None
     with tempfile.TemporaryDirectory(prefix="surfmnet-restarts-") as scratch:
         if train_config.restarts > 1:
             resume_path = resume_path if resume_path is not None else Path(scratch) / "resume.pt"
-            screening = screen_restarts(cache_paths, model_config, train_config, resume_path, log_csv,
+            screening, shapes = screen_restarts(cache_paths, model_config, train_config, resume_path, log_csv,
                                         operator_paths, progress)
             train_config = dataclasses.replace(train_config, seed=int(screening["seed"]))
         info = _train_run(cache_paths, model_out, log_csv, model_config, train_config, resume_path, progress,
                           snapshot_dir, snapshot_every, snapshot_seconds, operator_paths, monitor_paths,
-                          monitor_operator_paths, screening)
+                          monitor_operator_paths, screening, shapes)
     return info
 
 
 def _train_run(cache_paths, model_out, log_csv, model_config, train_config, resume_path, progress, snapshot_dir,
                snapshot_every, snapshot_seconds, operator_paths, monitor_paths, monitor_operator_paths,
-               screening) -> dict[str, Any]:
-    run = prepare_run(cache_paths, model_config, train_config, operator_paths)
+               screening, shapes) -> dict[str, Any]:
+    run = prepare_run(cache_paths, model_config, train_config, operator_paths, shapes=shapes)
     model, shapes, device = run.model, run.shapes, run.device
     logger.info("training on %d shapes, %s, device %s, %s", len(shapes), train_config.preset, device, run.precision)
 
