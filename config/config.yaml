@@ -193,6 +193,15 @@ studies:
       resolvent_restarts: &diffusion_resolvent_restarts {<<: *diffusion_restarts, fmap_mask: resolvent}
       resolvent_restarts_seed1: {<<: *diffusion_resolvent_restarts, seed: 1}
       resolvent_restarts_seed2: {<<: *diffusion_resolvent_restarts, seed: 2}
+      # the preset's own length (900 steps), with the validation loss watched every 100 steps (the model kept at its
+      # lowest; snapshots at 300, 600 and 900 hold the last weights), against the Laplacian mask without restarts
+      preset_900: &diffusion_preset_900 {fmap_mask: resolvent, coupling_samples: 1000, restarts: 3, restart_steps: 100,
+                                         batch_size: 2, n_steps: 900, monitor_every: 100, snapshot_every: 300}
+      preset_900_seed1: {<<: *diffusion_preset_900, seed: 1}
+      preset_900_seed2: {<<: *diffusion_preset_900, seed: 2}
+      laplacian_900: &diffusion_laplacian_900 {<<: *diffusion_preset_900, fmap_mask: laplacian, restarts: 1, restart_steps: 0}
+      laplacian_900_seed1: {<<: *diffusion_laplacian_900, seed: 1}
+      laplacian_900_seed2: {<<: *diffusion_laplacian_900, seed: 2}
 
 datasets:
   synthetic:

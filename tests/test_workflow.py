@@ -285,7 +285,7 @@ def test_studies_run_on_synthetic_data(tmp_path):
     config["studies"]["schedule"] = {"preset": None, "snapshot_every": 5, "variants": {
         "as_preset": {}, "cosine_monitored": cosine, "cosine_monitored_seed1": {**cosine, "seed": 1}}}
     config["studies"]["diffusion"] = {"n_steps": 4, "snapshot_every": 2, "variants": {
-        "as_default": {}, "dropout_resolvent": {"dropout": 0.5, "fmap_mask": "resolvent"}}}
+        "as_default": {}, "dropout_resolvent": {"dropout": 0.5, "fmap_mask": "resolvent", "snapshot_every": 3}}}
     config["presets"]["smoke"]["n_steps"] = 15
     project = make_project(tmp_path, config)
     studies = project / "results" / "studies" / "synthetic"
@@ -333,8 +333,10 @@ def test_studies_run_on_synthetic_data(tmp_path):
     assert "preset `smoke_diffusion`" in diffusion and "K = 20, 4 steps), 4 steps per variant" in diffusion
     rows = {r["variant"]: r for r in csv.DictReader(open(studies / "diffusion.csv"))}
     assert set(rows) == {"as_default", "dropout_resolvent"} and {r["steps"] for r in rows.values()} == {"4"}
-    steps = [p["step"] for p in json.loads((studies / "diffusion" / "dropout_resolvent" / "curve.json").read_text())]
-    assert steps == [2, 4]
+    def steps_of(variant):
+        return [p["step"] for p in json.loads((studies / "diffusion" / variant / "curve.json").read_text())]
+
+    assert steps_of("as_default") == [2, 4] and steps_of("dropout_resolvent") == [3, 4]  # its own snapshot_every
     trained = load_checkpoint(studies / "diffusion" / "dropout_resolvent" / "model.pt")["model_config"]
     assert (trained["backbone"], trained["dropout"], trained["fmap_mask"]) == ("diffusion", 0.5, "resolvent")
 

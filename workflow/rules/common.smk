@@ -206,6 +206,7 @@ def variant_run(wildcards):
     """A study variant's run record: the study's preset with the variant's overrides (the diffusion study:
     over the DiffusionNet methods' fields), seeded by the variant's `seed` if it sets one."""
     overrides = study_overrides(wildcards.study, wildcards.variant)
+    overrides.pop("snapshot_every", None)  # the study's snapshots, not a training field (study_snapshots)
     return run_spec(
         wildcards,
         study_preset(wildcards),
@@ -436,9 +437,10 @@ def study_overrides(study, variant):
     raise ValueError(f"unknown study {study!r}")
 
 
-def study_snapshots(study, n_steps):
-    """Snapshots a study variant of ``n_steps`` keeps: by steps (correlation, schedule; ablation: half-way,
-    to check that its ranking has settled) or by wall-clock time (training)."""
+def study_snapshots(study, variant, n_steps):
+    """Snapshots a study variant of ``n_steps`` keeps: by steps (correlation, schedule and diffusion, where a
+    variant may set its own `snapshot_every`; ablation: half-way, to check that its ranking has settled) or by
+    wall-clock time (training)."""
     if study == "ablation":
         return {"every": max(1, n_steps // 2)}
     if study == "correlation":
@@ -447,7 +449,8 @@ def study_snapshots(study, n_steps):
         training = config["studies"]["training"]
         return {"seconds": training["seconds"] / training["snapshots"]}
     if study in ("schedule", "diffusion"):
-        return {"every": config["studies"][study]["snapshot_every"]}
+        own = config["studies"][study]["variants"][variant].get("snapshot_every")
+        return {"every": own or config["studies"][study]["snapshot_every"]}
     return {}
 
 

@@ -29,7 +29,7 @@ use rule train as train_variant with:
     params:
         code=code("train"),
         run=lambda w: variant_run(w).as_dict(),
-        snapshots=lambda w: study_snapshots(w.study, variant_run(w).get("n_steps")),
+        snapshots=lambda w: study_snapshots(w.study, w.variant, variant_run(w).get("n_steps")),
         resume="results/studies/{dataset}/{study}/{variant}/resume.pt",
 
 

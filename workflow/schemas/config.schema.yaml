@@ -221,6 +221,10 @@ $defs:
     allOf: [{$ref: "#/$defs/model"}, {$ref: "#/$defs/schedule"}]
     properties:
       seed: {type: integer, minimum: 0, description: "the variant's training seed (default: the first of train.seeds)"}
+      snapshot_every:
+        type: integer
+        minimum: 1
+        description: "the schedule and diffusion studies: the variant's steps between evaluated snapshots (default: the study's)"
     unevaluatedProperties: false
 properties:
   default_datasets:
