@@ -190,7 +190,19 @@ def test_monitor_logs_the_validation_loss_and_keeps_the_best_model(dataset, tmp_
     assert "val_total" not in unmonitored.dtype.names and "best_step" not in load_model(tmp_path / "u.pt")[1]["extra"]
     with pytest.raises(ValueError, match="two validation shapes"):
         train(paths, tmp_path / "x.pt", tmp_path / "x.csv", cfg, quick_config(n_steps=2, monitor_every=1),
-              progress=False)
+              progress=False, monitor_paths=monitor[:1])
+
+
+def test_without_validation_shapes_the_monitor_watches_the_training_shapes(dataset, tmp_path):
+    _, caches, _ = dataset
+    paths = [caches[f"shape_{i:03d}"] for i in range(3)]
+    cfg, schedule = SurfmnetConfig(**MODEL), quick_config(n_steps=6, monitor_every=2)
+    info = train(paths, tmp_path / "a.pt", tmp_path / "a.csv", cfg, schedule, progress=False)
+    train(paths, tmp_path / "b.pt", tmp_path / "b.csv", cfg, schedule, progress=False, monitor_paths=paths)
+    a, b = (np.genfromtxt(tmp_path / f"{x}.csv", delimiter=",", names=True) for x in "ab")
+    assert np.isfinite(a["val_total"]).sum() == 3 and info["best_step"] in (2, 4, 6)
+    # the same as naming the training shapes as the validation shapes
+    np.testing.assert_array_equal(a["val_total"], b["val_total"])
 
 
 def test_patience_stops_training_when_the_validation_loss_gets_worse(dataset, tmp_path, monkeypatch):

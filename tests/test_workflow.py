@@ -390,10 +390,10 @@ def test_a_monitoring_preset_reads_the_validation_caches_and_others_do_not(tmp_p
     monitored = planned_inputs(snakemake(project, "-n", target).stdout)["train"]
     assert sorted(monitored) == sorted([*plain, "results/cache/synthetic/shape_003.h5",
                                         "results/cache/synthetic/shape_004.h5"])
+    # without a validation split a table's model monitors the shapes it trains on (no extra input)
     del config["datasets"]["synthetic"]["split"]["val"]
     (project / "config" / "config.yaml").write_text(yaml.safe_dump(config))
-    proc = snakemake(project, "-n", target, check=False)
-    assert proc.returncode != 0 and "datasets.synthetic.split.val" in proc.stdout + proc.stderr
+    assert sorted(planned_inputs(snakemake(project, "-n", target).stdout)["train"]) == sorted(plain)
 
 
 def test_studies_without_a_validation_split_name_the_key(tmp_path):

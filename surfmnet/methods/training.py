@@ -321,7 +321,7 @@ def train(cache_paths: Sequence[str | os.PathLike], model_out: str | os.PathLike
     """Train SURFMNet (either backbone) without ground truth and write the final checkpoint.
 
     With ``train_config.monitor_every > 0``, the model's own unsupervised loss on fixed pairs of
-    the ``monitor_paths`` shapes (:func:`monitor_batches`) is evaluated every ``monitor_every``
+    the ``monitor_paths`` shapes (else of the training shapes; :func:`monitor_batches`) is evaluated every ``monitor_every``
     steps, and the written model is the one with the lowest such loss (not the last), whether the
     run ends at ``n_steps``, at ``max_seconds`` or when ``patience`` runs out. With
     ``train_config.restarts > 1``, :func:`screen_restarts` first picks the seed that goes on.
@@ -340,7 +340,8 @@ def train(cache_paths: Sequence[str | os.PathLike], model_out: str | os.PathLike
         ``snapshot_every`` steps (the loss/error correlation study) or every ``snapshot_seconds`` of
         training (the training study's convergence curves)
     operator_paths : the diffusion backbone's operator files, one per cache
-    monitor_paths : caches of the validation shapes (at least two; needed when monitoring)
+    monitor_paths : caches of the validation shapes (at least two; None or empty: monitoring watches fixed
+        pairs of the training shapes)
     monitor_operator_paths : their operator files (the diffusion backbone)
 
     Returns
@@ -374,21 +375,26 @@ def _train_run(cache_paths, model_out, log_csv, model_config, train_config, resu
 
     monitor = None
     if train_config.monitor_every:
-        if not monitor_paths or len(monitor_paths) < 2:
+        if monitor_paths is not None and len(monitor_paths) == 1:
             raise ValueError(f"monitor_every = {train_config.monitor_every} needs at least two validation shapes "
-                             f"(monitor_paths), got {len(monitor_paths or [])}")
-        if diffusion := model.config.backbone == "diffusion":
-            if monitor_operator_paths is None:
-                raise ValueError("the diffusion backbone needs the validation shapes' operators (monitor_operator_paths)")
-        val_shapes = load_shapes(monitor_paths, model.config.k_eig, train_config.descriptor, model.config.in_dim,
-                                 device, operator_paths=monitor_operator_paths if diffusion else None,
-                                 diffusion_k=model.config.diffusion_k if diffusion else 0)
+                             f"(monitor_paths), got 1")
+        if not monitor_paths:  # no validation shapes: fixed pairs of the training shapes (no ground truth)
+            val_shapes, what = shapes, "training"
+        else:
+            if diffusion := model.config.backbone == "diffusion":
+                if monitor_operator_paths is None:
+                    raise ValueError("the diffusion backbone needs the validation shapes' operators "
+                                     "(monitor_operator_paths)")
+            val_shapes = load_shapes(monitor_paths, model.config.k_eig, train_config.descriptor, model.config.in_dim,
+                                     device, operator_paths=monitor_operator_paths if diffusion else None,
+                                     diffusion_k=model.config.diffusion_k if diffusion else 0)
+            what = "validation"
         batches = monitor_batches(val_shapes, train_config.batch_size, train_config.n_samples,
                                   train_config.seed + MONITOR_SEED_OFFSET, rotate=run.rotate)
         monitor = ValidationMonitor(lambda: validation_loss(model, batches, train_config.seed + MONITOR_SEED_OFFSET),
                                     train_config.monitor_every, train_config.patience)
-        logger.info("monitoring the loss on %d validation pairs of %d shapes every %d steps",
-                    sum(len(b["mass_1"]) for b in batches), len(val_shapes), train_config.monitor_every)
+        logger.info("monitoring the loss on %d %s pairs of %d shapes every %d steps",
+                    sum(len(b["mass_1"]) for b in batches), what, len(val_shapes), train_config.monitor_every)
 
     t0 = time.perf_counter()
     last, start, end = run_steps(run.step_loss, model, run.optimizer, run.generator, train_config, log_csv,

@@ -132,10 +132,14 @@ def training_operators(wildcards, setting):
 
 def monitored_shapes(wildcards, run):
     """(dataset, validation shapes) whose unsupervised loss a training run (a RunSpec) monitors (its
-    `monitor_every`), from the dataset the networks train on; None when the run does not monitor."""
+    `monitor_every`), from the dataset the networks train on; None when the run does not monitor, or when
+    a table's model (a `setting` wildcard) has fewer than two validation shapes: it then monitors fixed
+    pairs of the shapes it trains on (surfmnet.methods.training.train)."""
     if not run.get("monitor_every"):
         return None
     source = training_source(wildcards)
+    if len(source.val) < 2 and hasattr(wildcards, "setting"):
+        return None
     if len(source.val) < 2:
         raise ValueError(
             f"preset {run.preset!r} sets monitor_every, which needs at least two validation shapes of "

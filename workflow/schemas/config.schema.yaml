@@ -189,8 +189,8 @@ $defs:
         minimum: 0
         description: >-
           every this many steps (and at n_steps), the unsupervised loss (no ground truth) on fixed pairs of the
-          dataset's validation shapes (split.val, at least two; up to 16 pairs, each with one fixed vertex sample),
-          logged as val_total; the written model is then the one with the lowest val_total, not the last
+          dataset's validation shapes (split.val, at least two; up to 16 pairs, each with one fixed vertex sample;
+          a table's model of a dataset without them watches its training shapes), logged as val_total; the written model is then the one with the lowest val_total, not the last
           (0 - never; the last model)
       patience:
         type: integer
