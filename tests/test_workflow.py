@@ -55,8 +55,9 @@ def make_project(tmp_path: Path, config: dict | None = None, with_package: bool 
 
 
 def snakemake(project: Path, *args: str, check: bool = True) -> subprocess.CompletedProcess:
+    # the timeout guards against a hang, not a slow run: the studies' run took over 900 s on a loaded host
     proc = subprocess.run([*SNAKEMAKE, "--cores", "2", *args], cwd=project, capture_output=True, text=True,
-                          timeout=900)
+                          timeout=3600)
     if check and proc.returncode != 0:
         raise AssertionError(f"snakemake {' '.join(args)} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}")
     return proc
