@@ -52,9 +52,10 @@ presets:
   cpu_paper: {batch_size: 4, n_steps: 1000, lr: 1.0e-3, n_samples: 1000, k_eig: 30, checkpoint_every: 100}
   # diffusion_cpu: the DiffusionNet methods' schedule (whole shapes, two pairs per step; step-bound; bf16
   # autocast where the hardware has it; three candidate seeds of 100 steps, the lowest unsupervised loss going on;
+  # the model kept at its lowest unsupervised loss on fixed validation pairs, checked every 100 steps;
   # all chosen by the diffusion study; docs/results.md, "The diffusion study")
   diffusion_cpu: {batch_size: 2, n_steps: 900, lr: 1.0e-3, n_samples: 0, checkpoint_every: 100, precision: auto,
-                  restarts: 3, restart_steps: 100}
+                  restarts: 3, restart_steps: 100, monitor_every: 100}
   # study: the cpu preset's loss and network on a short schedule, for the ablation / K / correlation studies
   study: {<<: *cpu, n_steps: 1500, checkpoint_every: 250}
   quick: {batch_size: 4, n_steps: 250, lr: 1.0e-3, n_samples: 600, k_eig: 30, checkpoint_every: 50}
