@@ -138,9 +138,9 @@ def monitored_shapes(wildcards, run):
     if not run.get("monitor_every"):
         return None
     source = training_source(wildcards)
-    if len(source.val) < 2 and hasattr(wildcards, "setting"):
-        return None
     if len(source.val) < 2:
+        if hasattr(wildcards, "setting"):
+            return None
         raise ValueError(
             f"preset {run.preset!r} sets monitor_every, which needs at least two validation shapes of "
             f"dataset {source.name!r}; set datasets.{source.name}.split.val (or monitor_every: 0)"
