@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -286,6 +288,41 @@ def test_short_training_lowers_the_geodesic_error(dataset, operators, tmp_path):
                         tmp_path / f"eval_{tag}", progress=False, operator_paths=operators)
         errors[tag] = np.load(tmp_path / f"eval_{tag}" / "errors.npz")["errors"].mean()
     assert errors["m"] < 0.8 * errors["untrained"], errors
+
+
+def test_monitored_diffusion_training_reuses_the_training_shapes_operators(dataset, operators, tmp_path,
+                                                                           monkeypatch):
+    import shutil
+
+    from helpers import quick_config
+
+    import surfmnet.methods.train_data as data_module
+    from surfmnet.methods.surfmnet import SurfmnetConfig
+    from surfmnet.methods.training import train
+
+    root, caches, _ = dataset
+    names = [f"shape_{i:03d}" for i in range(3)]
+    read = []
+    real_read = data_module.read_operators
+    monkeypatch.setattr(data_module, "read_operators",
+                        lambda path, **kw: read.append(Path(path).stem) or real_read(path, **kw))
+    schedule = quick_config(n_steps=2, batch_size=1, n_samples=0, descriptor="wks", monitor_every=1)
+    kw = dict(progress=False, operator_paths=[operators[n] for n in names])
+    monitored = ["shape_002", "shape_003"]
+    train([caches[n] for n in names], tmp_path / "a.pt", tmp_path / "a.csv", SurfmnetConfig(**DIFFUSION), schedule,
+          monitor_paths=[caches[n] for n in monitored], monitor_operator_paths=[operators[n] for n in monitored], **kw)
+    assert read == names + ["shape_003"]  # shape_002's operators come from the training shapes
+    copies = {}
+    for n in monitored:  # the same files elsewhere: read afresh, the same validation loss
+        copies[n] = (tmp_path / f"{n}_cache.h5", tmp_path / f"{n}_ops.h5")
+        shutil.copy(caches[n], copies[n][0])
+        shutil.copy(operators[n], copies[n][1])
+    train([caches[n] for n in names], tmp_path / "b.pt", tmp_path / "b.csv", SurfmnetConfig(**DIFFUSION), schedule,
+          monitor_paths=[copies[n][0] for n in monitored], monitor_operator_paths=[copies[n][1] for n in monitored],
+          **kw)
+    a, b = (np.genfromtxt(tmp_path / f"{x}.csv", delimiter=",", names=True) for x in "ab")
+    assert np.isfinite(a["val_total"]).sum() == 2
+    np.testing.assert_array_equal(a["val_total"], b["val_total"])
 
 
 def test_diffusion_model_needs_its_operators(dataset, tmp_path):

@@ -4,6 +4,8 @@ validation monitor (best model, early stopping)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -202,6 +204,31 @@ def test_without_validation_shapes_the_monitor_watches_the_training_shapes(datas
     a, b = (np.genfromtxt(tmp_path / f"{x}.csv", delimiter=",", names=True) for x in "ab")
     assert np.isfinite(a["val_total"]).sum() == 3 and info["best_step"] in (2, 4, 6)
     # the same as naming the training shapes as the validation shapes
+    np.testing.assert_array_equal(a["val_total"], b["val_total"])
+
+
+def test_validation_shapes_among_the_training_shapes_are_not_read_again(dataset, tmp_path, monkeypatch):
+    import shutil
+
+    import surfmnet.methods.train_data as data_module
+
+    _, caches, _ = dataset
+    paths = [caches[f"shape_{i:03d}"] for i in range(3)]
+    monitor = [paths[2], caches[MONITOR[0]], paths[1]]  # two of three are training shapes
+    read = []
+    real_read = data_module.read_cache
+    monkeypatch.setattr(data_module, "read_cache", lambda path, **kw: read.append(Path(path)) or real_read(path, **kw))
+    cfg, schedule = SurfmnetConfig(**MODEL), quick_config(n_steps=4, monitor_every=2)
+    train(paths, tmp_path / "a.pt", tmp_path / "a.csv", cfg, schedule, progress=False, monitor_paths=monitor)
+    assert read == [Path(p) for p in paths] + [Path(caches[MONITOR[0]])]  # only the one new shape is read
+    # the reused shapes give the validation loss of freshly read copies of the same caches
+    copies = []
+    for index, path in enumerate(monitor):
+        copies.append(tmp_path / f"copy_{index}.h5")
+        shutil.copy(path, copies[-1])
+    train(paths, tmp_path / "b.pt", tmp_path / "b.csv", cfg, schedule, progress=False, monitor_paths=copies)
+    a, b = (np.genfromtxt(tmp_path / f"{x}.csv", delimiter=",", names=True) for x in "ab")
+    assert np.isfinite(a["val_total"]).sum() == 2
     np.testing.assert_array_equal(a["val_total"], b["val_total"])
 
 

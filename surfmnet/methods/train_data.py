@@ -7,7 +7,7 @@ Details: ``docs/design/methods_training.md``.
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,18 +33,29 @@ class ShapeTensors:
     ops: ShapeOperators | None = None  # the diffusion backbone's operators
 
 
+def shape_key(cache_path: str | os.PathLike, operator_path: str | os.PathLike | None = None) -> tuple:
+    """The identity of a loaded shape: its resolved cache path and operators file (or None)."""
+    return Path(cache_path).resolve(), None if operator_path is None else Path(operator_path).resolve()
+
+
 def load_shapes(cache_paths: Sequence[str | os.PathLike], k: int, descriptor: str, in_dim: int,
                 device: torch.device, operator_paths: Sequence[str | os.PathLike] | None = None,
-                diffusion_k: int = 0) -> list[ShapeTensors]:
+                diffusion_k: int = 0, loaded: Mapping[tuple, ShapeTensors] | None = None) -> list[ShapeTensors]:
     """Read caches and move the training inputs to ``device`` as float32.
 
     With ``operator_paths`` (one per cache, the diffusion backbone), each shape also gets its
-    :class:`ShapeOperators` with ``diffusion_k`` eigenpairs.
+    :class:`ShapeOperators` with ``diffusion_k`` eigenpairs. ``loaded`` maps :func:`shape_key` to
+    shapes already read with the same ``k``, descriptor and device (a run's training shapes): those
+    are reused, not read again.
     """
     if operator_paths is not None and len(operator_paths) != len(cache_paths):
         raise ValueError(f"{len(operator_paths)} operator files for {len(cache_paths)} caches")
     shapes = []
     for index, path in enumerate(cache_paths):
+        known = (loaded or {}).get(shape_key(path, None if operator_paths is None else operator_paths[index]))
+        if known is not None:
+            shapes.append(known)
+            continue
         data, attrs = read_cache(path, names=["mass", "evals", "evecs", descriptor], k=max(k, diffusion_k),
                                  descriptor=descriptor, descriptor_dim=in_dim)
         to = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32), device=device)  # noqa: E731

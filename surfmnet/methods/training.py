@@ -26,7 +26,7 @@ from surfmnet.methods.checkpoint import resume_from, save_checkpoint
 from surfmnet.methods.devices import PRECISIONS, describe_device, pick_device, resolve_precision
 from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
 from surfmnet.methods.train_config import TrainConfig, learning_rate
-from surfmnet.methods.train_data import ShapeTensors, load_shapes, sample_batch
+from surfmnet.methods.train_data import ShapeTensors, load_shapes, sample_batch, shape_key
 from surfmnet.methods.train_monitor import (
     MONITOR_SEED_OFFSET,
     ValidationMonitor,
@@ -385,9 +385,11 @@ def _train_run(cache_paths, model_out, log_csv, model_config, train_config, resu
                 if monitor_operator_paths is None:
                     raise ValueError("the diffusion backbone needs the validation shapes' operators "
                                      "(monitor_operator_paths)")
+            train_ops = operator_paths if diffusion else [None] * len(cache_paths)
+            loaded = {shape_key(c, o): s for c, o, s in zip(cache_paths, train_ops, shapes, strict=True)}  # reused, not re-read
             val_shapes = load_shapes(monitor_paths, model.config.k_eig, train_config.descriptor, model.config.in_dim,
                                      device, operator_paths=monitor_operator_paths if diffusion else None,
-                                     diffusion_k=model.config.diffusion_k if diffusion else 0)
+                                     diffusion_k=model.config.diffusion_k if diffusion else 0, loaded=loaded)
             what = "validation"
         batches = monitor_batches(val_shapes, train_config.batch_size, train_config.n_samples,
                                   train_config.seed + MONITOR_SEED_OFFSET, rotate=run.rotate)
