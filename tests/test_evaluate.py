@@ -1,4 +1,4 @@
-"""Tests of surfmnet.evaluation.evaluate: the test-time precision of the feature network, and the
+"""Tests of surfmnet.evaluation.evaluate: the test-time precision of the feature network (both backbones), and the
 `_tta` methods' per-pair adaptation (restored weights, per-pair seeds, zero steps = the plain maps)."""
 
 import pytest
@@ -9,7 +9,7 @@ from surfmnet.methods.surfmnet import SURFMNet, SurfmnetConfig
 from surfmnet.specs import EvaluationSpec
 
 
-def test_inference_precision_applies_to_the_resmlp_network_only():
+def test_inference_precision_applies_to_both_backbones():
     resmlp = SURFMNet(SurfmnetConfig(in_dim=8, n_blocks=1, k_eig=10))
     set_inference_precision(resmlp, "bf16")
     assert resmlp.autocast_dtype == torch.bfloat16
@@ -17,8 +17,10 @@ def test_inference_precision_applies_to_the_resmlp_network_only():
     assert resmlp.autocast_dtype is None
     diffusion = SURFMNet(SurfmnetConfig(backbone="diffusion", in_dim=8, n_blocks=1, k_eig=10, width=8, out_dim=8,
                                         diffusion_k=10, n_samples=0))
-    set_inference_precision(diffusion, "bf16")
-    assert diffusion.autocast_dtype is None  # its spectral products stay float32
+    set_inference_precision(diffusion, "bf16")  # its linear layers; the spectral and sparse products stay float32
+    assert diffusion.autocast_dtype == torch.bfloat16
+    set_inference_precision(diffusion, "float32")
+    assert diffusion.autocast_dtype is None
     with pytest.raises(ValueError, match="precision"):
         set_inference_precision(resmlp, "fp8")
 

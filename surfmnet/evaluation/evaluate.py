@@ -97,13 +97,13 @@ def learned_descriptors(model: torch.nn.Module, feats: np.ndarray, device: torch
 
 
 def set_inference_precision(model: torch.nn.Module, precision: str) -> None:
-    """Run a model's ResMLP feature network under ``precision`` (``float32``, ``bf16`` autocast, or
+    """Run a model's feature network under ``precision`` (``float32``, ``bf16`` autocast, or
     ``auto``: :func:`surfmnet.methods.devices.resolve_precision` on the model's device) at test
-    time. The diffusion backbone stays float32: its spectral and sparse gradient products
-    are not GEMM-bound, and bf16 would round the eigenbasis projections."""
+    time, as training does: the diffusion backbone's spectral and sparse gradient products stay
+    float32 under autocast (:class:`surfmnet.networks.diffusionnet.DiffusionBlock`); its linear
+    layers run in bf16."""
     device = next(model.parameters()).device
-    precision = resolve_precision(precision, device)
-    model.autocast_dtype = PRECISIONS[precision] if model.config.backbone == "resmlp" else None
+    model.autocast_dtype = PRECISIONS[resolve_precision(precision, device)]
 
 
 @torch.no_grad()

@@ -373,9 +373,10 @@ properties:
         enum: [auto, float32, bf16]
         default: auto
         description: >-
-          the ResMLP feature network at test time - float32, bf16 autocast, or auto (bf16 where the
+          the feature network at test time - float32, bf16 autocast, or auto (bf16 where the
           device computes it natively, CPUs with AVX512-BF16 or AMX and GPUs, else float32; the maps are
-          solved in float64 either way; the diffusion backbone stays float32)
+          solved in float64 either way; the diffusion backbone's spectral and sparse products stay
+          float32, as in its training)
       nn_precision:
         enum: [float32, float64]
         default: float32
