@@ -5,6 +5,7 @@ features in per-vertex tangent frames. Choices and derivations: ``docs/design/di
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,7 +18,7 @@ from torch import Tensor
 class ShapeOperators:
     """What DiffusionNet needs of one shape, on the training device (float32).
 
-    mass (V,), evals (K,), evecs (V, K) for diffusion; grad_x, grad_y (V, V) sparse COO, the
+    mass (V,), evals (K,), evecs (V, K) for diffusion; grad_x, grad_y (V, V) sparse CSR, the
     gradient's coordinates in each vertex's tangent frame.
     """
 
@@ -134,8 +135,13 @@ class DiffusionNet(nn.Module):
 
 
 def sparse_tensor(matrix, device: torch.device | str = "cpu") -> Tensor:
-    """A scipy sparse matrix as a coalesced float32 torch COO tensor."""
-    coo = matrix.tocoo()
-    indices = torch.as_tensor(np.stack([coo.row, coo.col]), dtype=torch.int64)
-    values = torch.as_tensor(coo.data, dtype=torch.float32)
-    return torch.sparse_coo_tensor(indices, values, coo.shape, device=device, check_invariants=False).coalesce()
+    """A scipy sparse matrix as a float32 torch CSR tensor (its products with a dense matrix, and
+    their gradients, run several times faster on a CPU than a COO tensor's)."""
+    csr = matrix.tocsr(copy=True)
+    csr.sort_indices()
+    as_long = lambda a: torch.as_tensor(np.asarray(a, dtype=np.int64))  # noqa: E731
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
+        return torch.sparse_csr_tensor(as_long(csr.indptr), as_long(csr.indices),
+                                       torch.as_tensor(csr.data, dtype=torch.float32), csr.shape, device=device,
+                                       check_invariants=False)
