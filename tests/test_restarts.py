@@ -132,6 +132,19 @@ def test_an_interrupted_screened_training_resumes_without_screening_again(datase
                                   np.arange(1, 13))
 
 
+def test_a_monitored_screened_training_writes_one_column_per_header_field(dataset, tmp_path):
+    import csv
+
+    _, caches, _ = dataset
+    train([caches[f"shape_{i:03d}"] for i in range(3)], tmp_path / "m.pt", tmp_path / "m.csv",
+          SurfmnetConfig(**MODEL), quick_config(n_steps=6, restarts=2, restart_steps=2, monitor_every=2),
+          progress=False)
+    rows = list(csv.reader(open(tmp_path / "m.csv")))
+    assert rows[0][-1] == "val_total" and {len(r) for r in rows} == {len(rows[0])}  # the candidate's rows too
+    log = np.genfromtxt(tmp_path / "m.csv", delimiter=",", names=True)
+    np.testing.assert_array_equal(log["step"][np.isfinite(log["val_total"])], [4, 6])  # after the screening
+
+
 def test_without_a_resume_path_the_candidates_live_in_a_scratch_folder(dataset, tmp_path):
     _, caches, _ = dataset
     info = train([caches[f"shape_{i:03d}"] for i in range(3)], tmp_path / "m.pt", tmp_path / "m.csv",

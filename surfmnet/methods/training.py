@@ -134,6 +134,8 @@ def run_steps(step_loss: Callable[[int], dict[str, torch.Tensor]], model: SURFMN
     # the learning rate is logged when it varies (a schedule or a warm-up): default logs keep their columns
     log_lr = train_config.lr_schedule != "constant" or train_config.warmup_steps > 0
     header = ["step", "seconds", *columns, *(["lr"] if log_lr else []), *(["val_total"] if monitor is not None else [])]
+    # a screened candidate's rows (no monitor) lack the trailing val_total: empty there, as between evaluations
+    rows = [row + [""] * (len(header) - len(row)) for row in rows]
     log_csv.parent.mkdir(parents=True, exist_ok=True)
     with open(log_csv, "w", newline="") as fh:
         csv.writer(fh).writerows([header, *rows])
