@@ -82,6 +82,7 @@ def main() -> None:
                           f"ICP ({args.iters} iterations at most, fitted on {fitted}) {icp:.3f} s, "
                           f"extraction + ICP + final extraction {2 * extract + icp:.3f} s per pair")
 
+
 def time_network(args) -> None:
     """The --model network's descriptors per shape and a whole pair, under each test-time precision."""
     from surfmnet.evaluation.evaluate import (
