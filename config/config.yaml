@@ -203,6 +203,11 @@ studies:
       laplacian_900: &diffusion_laplacian_900 {<<: *diffusion_preset_900, fmap_mask: laplacian, restarts: 1, restart_steps: 0}
       laplacian_900_seed1: {<<: *diffusion_laplacian_900, seed: 1}
       laplacian_900_seed2: {<<: *diffusion_laplacian_900, seed: 2}
+      # the preset at 900 steps with the rate decayed (half cosine, 1e-3 to 1e-5 at step 900, no warm-up, so the
+      # 100-step screening runs at 97-100% of the constant rate), against preset_900's constant rate
+      cosine_900: &diffusion_cosine_900 {<<: *diffusion_preset_900, lr_schedule: cosine}
+      cosine_900_seed1: {<<: *diffusion_cosine_900, seed: 1}
+      cosine_900_seed2: {<<: *diffusion_cosine_900, seed: 2}
 
 datasets:
   synthetic:
