@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from surfmnet.errors import InputError
-from surfmnet.specs import EvaluationSpec, PreprocessSpec, RunSpec
+from surfmnet.specs import POINT_MAPS, EvaluationSpec, PreprocessSpec, RunSpec
 
 logger = logging.getLogger(__name__)
 
@@ -35,6 +35,8 @@ def _match_pair(args: argparse.Namespace) -> int:
         EvalShape,
         fmap_21_from_descriptors,
         learned_descriptors,
+        network_maps,
+        nn_dtype,
         refined_map,
         set_inference_precision,
         write_map,
@@ -78,9 +80,13 @@ def _match_pair(args: argparse.Namespace) -> int:
         shapes.append(s)
     logger.info("preprocessed both shapes in %.2fs", time.perf_counter() - t0)
     s1, s2 = shapes
+    point_map = args.point_map or evaluation.point_map(cfg.backbone)
     with torch.no_grad():
-        C_21 = fmap_21_from_descriptors(s1, s2, cfg.fmap_eps, cfg.k_eig, model)
-    _, p2p_12 = refined_map(C_21, s1, s2, "icp" if args.icp else None, evaluation)
+        C_21, p2p_12 = network_maps(s1, s2, point_map, cfg.k_eig,
+                                    lambda: fmap_21_from_descriptors(s1, s2, cfg.fmap_eps, cfg.k_eig, model),
+                                    nn_dtype(evaluation))
+    if args.icp:
+        _, p2p_12 = refined_map(C_21, s1, s2, "icp", evaluation, p2p_12)
     write_map(args.output, p2p_12)
     logger.info("wrote %s: %d source vertices -> target vertices (total %.2fs)", args.output, len(p2p_12),
                 time.perf_counter() - t0)
@@ -111,6 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "workflow's, %(default)s)")
     m.add_argument("--icp-samples", type=int, default=EvaluationSpec.icp_samples or 0, metavar="N",
                    help="vertices each ICP iteration fits its map on (0: all; default: the workflow's, %(default)s)")
+    m.add_argument("--point-map", choices=list(POINT_MAPS), default=None,
+                   help="how the point map is read from the network's descriptors (default: the workflow's for the "
+                        "model's backbone; config/README.md, evaluate.point_map)")
     m.add_argument("--precision", default=EvaluationSpec.precision, choices=["auto", "float32", "bf16"],
                    help="the feature network's precision (bf16: autocast; auto, the workflow's default: bf16 "
                         "where the CPU or GPU computes it natively, else float32)")

@@ -88,6 +88,12 @@ class GeodesicsSpec:
                 **({"radius": self.radius} if self.method == "hybrid" else {})}
 
 
+#: How a network's point map is read from its descriptors: ``fmap`` (nearest neighbours in the
+#: spectral embedding of the map solved from them), ``features`` (nearest neighbours of the unit-norm
+#: descriptors), ``induced`` (the functional map of ``features``' point map, read back as ``fmap``).
+POINT_MAPS = ("fmap", "features", "induced")
+
+
 @dataclass(frozen=True)
 class EvaluationSpec:
     """How a method's maps are computed and refined (the config's ``evaluate`` section).
@@ -96,7 +102,9 @@ class EvaluationSpec:
     that solve for the map (``fmap_basic``, ``fmap_ours_opt_*``); ``zoomout_k``: ZoomOut's final
     size (None: every stored eigenfunction); ``icp_k``: ICP's basis size where it exceeds the map's K
     (None: the map's own K); ``seed``: ICP sampling, the E4 channels of the optimisation and, with each
-    pair's names, test-time adaptation.
+    pair's names, test-time adaptation. ``point_map_resmlp``, ``point_map_diffusion``: how a
+    network's point map is read, per backbone (:data:`POINT_MAPS`,
+    :func:`surfmnet.evaluation.evaluate.network_maps`).
     """
 
     icp_iters: int = 10
@@ -111,10 +119,20 @@ class EvaluationSpec:
     tta_steps: int = 10
     tta_lr: float = 1e-4
     seed: int = 0
+    point_map_resmlp: str = "fmap"
+    point_map_diffusion: str = "fmap"
 
     def __post_init__(self) -> None:
         if self.nn_precision not in ("float32", "float64"):
             raise ValueError(f"nn_precision must be float32 or float64, got {self.nn_precision!r}")
+        for backbone in ("resmlp", "diffusion"):
+            if self.point_map(backbone) not in POINT_MAPS:
+                raise ValueError(f"point_map of the {backbone} backbone must be one of {POINT_MAPS}, "
+                                 f"got {self.point_map(backbone)!r}")
+
+    def point_map(self, backbone: str) -> str:
+        """How the point map of a network with this backbone (``resmlp`` or ``diffusion``) is read."""
+        return {"resmlp": self.point_map_resmlp, "diffusion": self.point_map_diffusion}[backbone]
 
     @classmethod
     def from_config(cls, evaluate: Mapping[str, Any], *, fmap_k: int, zoomout_k: int | None,
@@ -128,7 +146,9 @@ class EvaluationSpec:
                   "nn_precision": str(evaluate["nn_precision"]), "precision": str(evaluate["precision"]),
                   "zoomout_step": int(evaluate["zoomout"]["step"]),
                   "fmap_basic_iters": int(evaluate["fmap_basic_iters"]),
-                  "tta_steps": int(evaluate["tta"]["steps"]), "tta_lr": float(evaluate["tta"]["lr"])}
+                  "tta_steps": int(evaluate["tta"]["steps"]), "tta_lr": float(evaluate["tta"]["lr"]),
+                  "point_map_resmlp": str(evaluate["point_map"]["resmlp"]),
+                  "point_map_diffusion": str(evaluate["point_map"]["diffusion"])}
         return cls(**values, fmap_k=int(fmap_k), zoomout_k=zoomout_k, seed=int(seed))
 
     def as_dict(self) -> dict[str, Any]:

@@ -8,7 +8,7 @@ import scipy.sparse
 import torch
 from scipy.spatial import cKDTree
 
-from surfmnet.fmap.convert import fmap_from_p2p, knn_query, p2p_from_fmap
+from surfmnet.fmap.convert import fmap_from_p2p, knn_query, p2p_from_features, p2p_from_fmap
 
 torch.set_num_threads(1)
 
@@ -67,3 +67,17 @@ def test_float32_nearest_neighbours_agree_with_exact_ones_but_on_near_ties():
     clear = best[:, 1] - best[:, 0] > 1e-4 * best[:, 0]  # not a near-tie
     assert clear.mean() > 0.95
     np.testing.assert_array_equal(fast[clear], exact[clear])
+
+
+def test_p2p_from_features_matches_by_angle_not_length():
+    """Shape 2's descriptors are shape 1's, permuted and each scaled by its own positive factor: the cosine
+    read-out recovers the permutation; plain Euclidean nearest neighbours, on the same descriptors, do not."""
+    rng = np.random.default_rng(4)
+    feats_1 = rng.standard_normal((300, 12))
+    perm = rng.permutation(300)
+    feats_2 = feats_1[perm] * rng.uniform(0.1, 10.0, size=(300, 1))
+    np.testing.assert_array_equal(p2p_from_features(feats_1, feats_2), perm)
+    np.testing.assert_array_equal(p2p_from_features(feats_1, feats_2, dtype=np.float32), perm)
+    assert np.mean(knn_query(feats_1, feats_2) == perm) < 0.9  # the scaling does fool a length-aware match
+    with pytest.raises(ValueError, match="share D"):
+        p2p_from_features(feats_1, feats_2[:, :-1])

@@ -1,5 +1,6 @@
-"""Tests of surfmnet.evaluation.evaluate: the test-time precision of the feature network (both backbones), and the
-`_tta` methods' per-pair adaptation (restored weights, per-pair seeds, zero steps = the plain maps)."""
+"""Tests of surfmnet.evaluation.evaluate: the test-time precision of the feature network (both backbones), the
+`_tta` methods' per-pair adaptation (restored weights, per-pair seeds, zero steps = the plain maps), and the
+read-outs of a network's point map."""
 
 import pytest
 import torch
@@ -136,3 +137,77 @@ def test_icp_in_a_larger_basis_reads_the_map_there_first(perm_pair):
                                    EvaluationSpec(icp_samples=None, icp_k=k))
     np.testing.assert_array_equal(p2p_full, p2p_12_true)
     np.testing.assert_allclose(C_full, np.diag(p["signs"]), atol=1e-6)
+
+
+def test_each_point_map_read_out_recovers_a_permuted_copy(perm_pair):
+    """Shape 2 is shape 1 with its vertices permuted and its eigenvectors' signs flipped, and the same descriptors:
+    ``features`` and ``induced`` both give the true map, ``induced`` through C_21 = diag(signs); ``fmap`` takes
+    the solved map it is handed (here the true one), and the other two never call the solve."""
+    import numpy as np
+
+    from surfmnet.evaluation.evaluate import EvalShape, network_maps
+
+    p = perm_pair
+    s1 = EvalShape("s1", p["evecs_1"], p["mass_1"], p["feats_1"], None, learned=p["feats_1"])
+    s2 = EvalShape("s2", p["evecs_2"], p["mass_2"], p["feats_2"], None, learned=p["feats_2"])
+    p2p_12_true = np.argsort(p["perm"])
+    k = 12
+
+    def refuse():
+        raise AssertionError("the solve is the fmap read-out's alone")
+
+    for point_map in ("features", "induced"):
+        C_21, p2p_12 = network_maps(s1, s2, point_map, k, refuse)
+        np.testing.assert_array_equal(p2p_12, p2p_12_true)
+        np.testing.assert_allclose(C_21, np.diag(p["signs"][:k]), atol=1e-8)
+    C_21, p2p_12 = network_maps(s1, s2, "fmap", k, lambda: np.diag(p["signs"][:k]))
+    np.testing.assert_array_equal(p2p_12, p2p_12_true)
+    with pytest.raises(ValueError, match="point_map"):
+        network_maps(s1, s2, "soft", k, refuse)
+
+
+def test_the_induced_read_out_band_limits_a_noisy_feature_map():
+    """Smooth descriptors (coordinates and their products) with noise on shape 2, a permuted copy of shape 1,
+    scatter the features' map; its functional map in 12 eigenfunctions, read back, is nearly the true map."""
+    import numpy as np
+    from helpers import deformed_sphere
+
+    from surfmnet.evaluation.evaluate import EvalShape, network_maps
+
+    rng = np.random.default_rng(0)
+    v, _, _, evecs, mass = deformed_sphere()
+    perm = rng.permutation(len(v))  # shape 2's vertex j is shape 1's perm[j]
+    feats = np.concatenate([v, v**2, v[:, [0]] * v[:, [1]]], axis=1)
+    noisy = feats[perm] + 0.4 * rng.standard_normal((len(v), feats.shape[1])) * feats.std(axis=0)
+    s1 = EvalShape("s1", evecs, mass, feats, None, learned=feats)
+    s2 = EvalShape("s2", evecs[perm], mass[perm], noisy, None, learned=noisy)
+    truth, verts_2 = np.argsort(perm), v[perm]
+    error = lambda p2p: np.linalg.norm(verts_2[p2p] - verts_2[truth], axis=1).mean()  # noqa: E731
+    _, p2p_features = network_maps(s1, s2, "features", 12, None)
+    _, p2p_induced = network_maps(s1, s2, "induced", 12, None)
+    assert np.mean(p2p_features == truth) < 0.5  # the noise does scatter it
+    assert error(p2p_induced) < 0.1 * error(p2p_features)
+
+
+def test_the_evaluation_reads_each_backbones_point_map_as_its_spec_says(dataset, tta_model, tmp_path):
+    """The ResMLP model's maps follow ``point_map_resmlp`` (``features``: the cosine nearest neighbours of its
+    descriptors, computed here directly), not ``point_map_diffusion``; the read-out is recorded."""
+    import numpy as np
+
+    from surfmnet.evaluation.evaluate import learned_descriptors, load_test_shapes
+    from surfmnet.fmap.convert import p2p_from_features
+    from surfmnet.methods.checkpoint import load_model
+
+    pair = TTA_PAIRS[0]
+    timing_plain, plain = _evaluate("surfmnet_sub", tta_model, dataset, [pair], tmp_path / "plain")
+    _, other = _evaluate("surfmnet_sub", tta_model, dataset, [pair], tmp_path / "other", point_map_diffusion="features")
+    timing, read = _evaluate("surfmnet_sub", tta_model, dataset, [pair], tmp_path / "features",
+                             point_map_resmlp="features")
+    assert other == plain and read != plain
+    assert (timing_plain["point_map"], timing["point_map"]) == ("fmap", "features")
+    _, caches, _ = dataset
+    model, _ = load_model(tta_model)
+    shapes = load_test_shapes({n: caches[n] for n in pair}, model.config.k_eig, "shot", model.config.in_dim)
+    learned = {n: learned_descriptors(model, s.feats, torch.device("cpu")) for n, s in shapes.items()}
+    expected = p2p_from_features(learned[pair[1]], learned[pair[0]], dtype=np.float32)
+    np.testing.assert_array_equal(np.loadtxt(tmp_path / "features" / "maps" / f"{pair[0]}__{pair[1]}.txt"), expected)

@@ -66,6 +66,16 @@ def test_nearest_neighbour_precision_is_checked():
         EvaluationSpec(nn_precision="float16")
 
 
+def test_the_point_map_read_out_is_checked_and_kept_per_backbone():
+    spec = EvaluationSpec.from_config({**_section_defaults("evaluate"), "point_map": {"resmlp": "fmap",
+                                                                                      "diffusion": "induced"}},
+                                      fmap_k=120, zoomout_k=120, seed=0)
+    assert (spec.point_map("resmlp"), spec.point_map("diffusion")) == ("fmap", "induced")
+    assert EvaluationSpec(**spec.as_dict()) == spec
+    with pytest.raises(ValueError, match="point_map of the diffusion backbone"):
+        EvaluationSpec(point_map_diffusion="soft")
+
+
 def test_run_record_merges_model_then_preset_then_overrides():
     from surfmnet.specs import RunSpec
 

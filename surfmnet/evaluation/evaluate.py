@@ -11,7 +11,7 @@ import json
 import logging
 import os
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -24,7 +24,7 @@ from surfmnet.atomic import atomic_path
 from surfmnet.cache import read_cache, read_h5, require_eigenpairs
 from surfmnet.errors import InputError
 from surfmnet.evaluation.metrics import geodesic_error, summarise_errors
-from surfmnet.fmap.convert import fmap_from_p2p, p2p_from_fmap
+from surfmnet.fmap.convert import fmap_from_p2p, p2p_from_features, p2p_from_fmap
 from surfmnet.fmap.layer import FMAP_EPS, project, solve_fmap
 from surfmnet.fmap.refine import icp_refine, zoomout
 from surfmnet.methods.checkpoint import load_model
@@ -122,6 +122,35 @@ def fmap_21_from_descriptors(s1: EvalShape, s2: EvalShape, eps: float, k: int | 
         _, C_21 = model.solve_maps(A_1, A_2, t(s1.evals[:k]), t(s2.evals[:k]))
         return C_21[0].numpy()
     return solve_fmap(A_2, A_1, eps)[0].numpy()
+
+
+def network_maps(s1: EvalShape, s2: EvalShape, point_map: str, k: int, solve: Callable[[], np.ndarray],
+                 dtype: type = np.float64) -> tuple[np.ndarray, np.ndarray]:
+    """A network's maps of one pair, read from its descriptors (``s1.learned``, ``s2.learned``) as
+    ``point_map`` asks (:data:`surfmnet.specs.POINT_MAPS`).
+
+    ``fmap``: C_21 = ``solve()`` (the map solved from the descriptors), p2p_12 by nearest neighbours in
+    the spectral embedding. ``features``: p2p_12 by nearest neighbours of the unit-norm descriptors, C_21
+    its functional map in the first ``k`` eigenfunctions (where refinement starts). ``induced``: that
+    C_21, and p2p_12 read from it as for ``fmap`` (ULRSSM's read-out on near-isometric shapes).
+
+    Returns
+    -------
+    C_21 : (k, k) float64
+        Maps functions on ``s2`` to ``s1``.
+    p2p_12 : (V_1,) int64
+        Each source vertex's target vertex.
+    """
+    if point_map == "fmap":
+        C_21 = solve()
+        return C_21, p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=dtype)
+    if point_map not in ("features", "induced"):
+        raise ValueError(f"unknown point_map {point_map!r}: fmap, features or induced")
+    p2p_12 = p2p_from_features(s2.learned, s1.learned, dtype=dtype)
+    C_21 = fmap_from_p2p(p2p_12, s2.evecs[:, :k], s1.evecs[:, :k])
+    if point_map == "induced":
+        p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=dtype)
+    return C_21, p2p_12
 
 
 def shape_tensors(s: EvalShape, k: int, device: torch.device) -> ShapeTensors:
@@ -238,6 +267,8 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
     if parsed["optimise"]:
         k = k_eig  # the optimisation needs no trained basis size: any K works on per-vertex descriptors
     diffusion = model is not None and model.config.backbone == "diffusion"
+    # the optimisation methods' maps are solved, not read from the network
+    point_map = spec.point_map(model.config.backbone) if model is not None and not parsed["optimise"] else "fmap"
     if diffusion and operator_paths is None:
         raise ValueError(f"method {method!r}: its model has the diffusion backbone and needs operator files")
     shapes = load_test_shapes(cache_paths, k, descriptor, in_dim, operator_paths if diffusion else None,
@@ -288,7 +319,7 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
         tta_seconds = 0.0
         if tta is None:
             t = time.perf_counter()
-            C_21 = functional_maps(s1, s2)
+            C_21, p2p_12 = network_maps(s1, s2, point_map, k, functools.partial(functional_maps, s1, s2), nn_dtype(spec))
             test_seconds = 2 * descriptor_seconds
         else:
             t = time.perf_counter()
@@ -299,10 +330,9 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
                 s1 = replace(s1, learned=learned_descriptors(model, s1.feats, dev, s1.ops))
                 s2 = replace(s2, learned=learned_descriptors(model, s2.feats, dev, s2.ops))
                 pair_descriptor_seconds.append(time.perf_counter() - t)
-                C_21 = functional_maps(s1, s2)
+                C_21, p2p_12 = network_maps(s1, s2, point_map, k, functools.partial(functional_maps, s1, s2), nn_dtype(spec))
             test_seconds = 0.0
             tta_seconds_all.append(tta_seconds)
-        p2p_12 = p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=nn_dtype(spec))
         test_seconds += time.perf_counter() - t
         post_seconds = 0.0
         if parsed["refine"] is not None:
@@ -340,7 +370,7 @@ def evaluate_method(method: str, model_path: str | os.PathLike | None, cache_pat
     timing = {
         "method": method, "device": str(dev), "device_name": describe_device(dev), "n_pairs": len(rows),
         "n_evaluated": len(evaluated_pairs),
-        "k_eig": int(k), "nn_precision": spec.nn_precision, "precision": spec.precision,
+        "k_eig": int(k), "nn_precision": spec.nn_precision, "precision": spec.precision, "point_map": point_map,
         "icp_samples": spec.icp_samples,
         "descriptor_seconds_per_shape": float(np.mean(pair_descriptor_seconds)) / 2 if pair_descriptor_seconds
         else descriptor_seconds,

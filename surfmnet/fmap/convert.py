@@ -97,6 +97,26 @@ def p2p_from_fmap(C_12: np.ndarray, evecs_1: np.ndarray, evecs_2: np.ndarray, dt
     emb_2 = np.ascontiguousarray(np.asarray(evecs_2, dtype=np.float64)[:, :K2])  # (V2, K2)
     return knn_query(emb_1, emb_2, dtype=dtype)
 
+def p2p_from_features(feats_1: np.ndarray, feats_2: np.ndarray, dtype: type = np.float64) -> np.ndarray:
+    """Point-to-point map by nearest neighbours of unit-norm per-vertex descriptors (cosine similarity).
+
+    Parameters
+    ----------
+    feats_1 : (V1, D) float
+    feats_2 : (V2, D) float
+    dtype : as :func:`knn_query`'s
+
+    Returns
+    -------
+    p2p_21 : (V2,) int64
+        Vertex of shape 1 whose descriptor is closest in angle to each vertex of shape 2's.
+    """
+    feats_1, feats_2 = np.asarray(feats_1, dtype=np.float64), np.asarray(feats_2, dtype=np.float64)
+    if feats_1.ndim != 2 or feats_2.ndim != 2 or feats_1.shape[1] != feats_2.shape[1]:
+        raise ValueError(f"feats_1 (V1, D) and feats_2 (V2, D) must share D, got {feats_1.shape}, {feats_2.shape}")
+    unit = lambda f: f / np.maximum(np.linalg.norm(f, axis=1, keepdims=True), 1e-12)  # noqa: E731
+    return knn_query(unit(feats_1), unit(feats_2), dtype=dtype)
+
 def _apply_mass(mass: np.ndarray | scipy.sparse.spmatrix, X: np.ndarray) -> np.ndarray:
     """diag(mass) @ X for a (V,) vector or a (V, V) sparse/dense matrix."""
     if scipy.sparse.issparse(mass):

@@ -381,6 +381,19 @@ properties:
         enum: [float32, float64]
         default: float32
         description: precision of the nearest-neighbour searches of point maps and ICP (float64 - exact)
+      point_map:
+        description: >-
+          how a network's point map is read from its descriptors, per backbone - fmap (nearest neighbours in
+          the spectral embedding of the functional map solved from the descriptors, as the paper), features
+          (nearest neighbours of the unit-norm descriptors) or induced (the functional map of the features'
+          point map in the model's K, read back as fmap; ULRSSM's read-out); refinement (`_icp`, `_zo`) starts
+          from the read-out's functional map; the fmap_* methods always read fmap
+        type: object
+        additionalProperties: false
+        default: {}
+        properties:
+          resmlp: {enum: [fmap, features, induced], default: fmap}
+          diffusion: {enum: [fmap, features, induced], default: fmap}
       zoomout:
         type: object
         additionalProperties: false
