@@ -32,6 +32,14 @@ def test_cli_match(dataset, tmp_path):
     n_src = int(src.read_text().split("\n")[1].split()[0])
     n_tgt = int(tgt.read_text().split("\n")[1].split()[0])
     assert len(p2p) == n_src and 0 <= p2p.min() and p2p.max() < n_tgt
+    # the features' read-out: the cosine nearest neighbours of the network's descriptors (no ICP here)
+    for point_map in ("fmap", "features"):
+        done = subprocess.run([sys.executable, "-m", "surfmnet.cli", "match", str(src), str(tgt), "--model",
+                               str(tmp_path / "m.pt"), "-o", str(tmp_path / f"{point_map}.txt"), "--point-map",
+                               point_map], capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+    read = {m: np.loadtxt(tmp_path / f"{m}.txt", dtype=np.int64) for m in ("fmap", "features")}
+    assert len(read["features"]) == n_src and not np.array_equal(read["features"], read["fmap"])
     bad = subprocess.run([sys.executable, "-m", "surfmnet.cli", "match", str(src), str(tmp_path / "nope.off"),
                           "--model", str(tmp_path / "m.pt"), "-o", str(out)], capture_output=True, text=True)
     assert bad.returncode == 1 and "nope.off: file does not exist" in bad.stderr and "Traceback" not in bad.stderr
