@@ -23,16 +23,19 @@ from surfmnet.specs import EvaluationSpec
 
 
 def score(method: str, model: str, shapes: list[str], results: Path, dataset: str, spec: EvaluationSpec,
-          out: Path) -> tuple[float, float, float]:
-    """Mean and 95th percentile error (x 1e-3) and mean refinement seconds per pair."""
+          out: Path, seconds: str = "seconds_post", diffusion: bool = False) -> tuple[float, float, float]:
+    """Mean and 95th percentile error (x 1e-3) on every unordered pair of ``shapes``, and the mean of the
+    ``seconds`` column of ``pairs.csv`` (refinement seconds by default) per pair. ``diffusion``: the model
+    has the diffusion backbone (the shapes' operators are read too). ``bench_point_map.py`` uses it."""
     caches = {s: results / "cache" / dataset / f"{s}.h5" for s in shapes}
     geodesics = {s: results / "geodesics" / dataset / f"{s}.h5" for s in shapes}
+    operators = {s: results / "operators" / dataset / f"{s}.h5" for s in shapes} if diffusion else None
     evaluate_method(method, model, caches, geodesics, list(itertools.combinations(sorted(shapes), 2)), out, spec,
-                    progress=False, device="cpu")
+                    progress=False, device="cpu", operator_paths=operators)
     errors = np.load(out / "errors.npz")["errors"]
     with open(out / "pairs.csv") as fh:
-        post = np.mean([float(r["seconds_post"]) for r in csv.DictReader(fh)])
-    return 1e3 * float(errors.mean()), 1e3 * float(np.percentile(errors, 95)), float(post)
+        per_pair = np.mean([float(r[seconds]) for r in csv.DictReader(fh)])
+    return 1e3 * float(errors.mean()), 1e3 * float(np.percentile(errors, 95)), float(per_pair)
 
 
 def main() -> None:

@@ -12,32 +12,14 @@ workflow's caches, operators and geodesics under ``--results``; the method is ``
 from __future__ import annotations
 
 import argparse
-import csv
-import itertools
 import tempfile
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
+from bench_icp_basis import score  # the sibling script (this folder is on the path when run as a script)
 
-from surfmnet.evaluation.evaluate import evaluate_method
 from surfmnet.methods.checkpoint import load_model
 from surfmnet.specs import POINT_MAPS, EvaluationSpec
-
-
-def score(model: str, backbone: str, shapes: list[str], results: Path, dataset: str, spec: EvaluationSpec,
-          out: Path) -> tuple[float, float, float]:
-    """Mean and 95th percentile error (x 1e-3) and mean testing seconds per pair."""
-    caches = {s: results / "cache" / dataset / f"{s}.h5" for s in shapes}
-    geodesics = {s: results / "geodesics" / dataset / f"{s}.h5" for s in shapes}
-    operators = {s: results / "operators" / dataset / f"{s}.h5" for s in shapes} if backbone == "diffusion" else None
-    method = "diffusion_sub" if backbone == "diffusion" else "surfmnet_sub"
-    evaluate_method(method, model, caches, geodesics, list(itertools.combinations(sorted(shapes), 2)), out, spec,
-                    progress=False, device="cpu", operator_paths=operators)
-    errors = np.load(out / "errors.npz")["errors"]
-    with open(out / "pairs.csv") as fh:
-        seconds = np.mean([float(r["seconds_test"]) for r in csv.DictReader(fh)])
-    return 1e3 * float(errors.mean()), 1e3 * float(np.percentile(errors, 95)), float(seconds)
 
 
 def main() -> None:
@@ -49,12 +31,13 @@ def main() -> None:
     parser.add_argument("--read-outs", nargs="+", choices=list(POINT_MAPS), default=list(POINT_MAPS))
     args = parser.parse_args()
     backbone = load_model(args.model)[0].config.backbone
+    method = "diffusion_sub" if backbone == "diffusion" else "surfmnet_sub"
     print(f"{args.model} ({backbone}): {len(args.shapes)} shapes, errors x 1e-3 (mean / 95th), testing s per pair")
     with tempfile.TemporaryDirectory() as tmp:
         for read_out in args.read_outs:
             spec = replace(EvaluationSpec(), **{f"point_map_{backbone}": read_out})
-            mean, p95, seconds = score(args.model, backbone, args.shapes, args.results, args.dataset, spec,
-                                       Path(tmp) / read_out)
+            mean, p95, seconds = score(method, args.model, args.shapes, args.results, args.dataset, spec,
+                                       Path(tmp) / read_out, seconds="seconds_test", diffusion=backbone == "diffusion")
             print(f"  {read_out:9s} {mean:7.2f} / {p95:6.1f}   {seconds:.3f} s", flush=True)
 
 

@@ -34,7 +34,7 @@ from surfmnet.methods.names import parse_method
 from surfmnet.methods.train_data import ShapeTensors, shape_operators
 from surfmnet.methods.tta import adapt, pair_seed
 from surfmnet.networks.diffusionnet import ShapeOperators
-from surfmnet.specs import EvaluationSpec, RunSpec
+from surfmnet.specs import POINT_MAPS, EvaluationSpec, RunSpec
 
 logger = logging.getLogger(__name__)
 
@@ -141,11 +141,11 @@ def network_maps(s1: EvalShape, s2: EvalShape, point_map: str, k: int, solve: Ca
     p2p_12 : (V_1,) int64
         Each source vertex's target vertex.
     """
+    if point_map not in POINT_MAPS:
+        raise ValueError(f"unknown point_map {point_map!r}: one of {POINT_MAPS}")
     if point_map == "fmap":
         C_21 = solve()
         return C_21, p2p_from_fmap(C_21, s2.evecs, s1.evecs, dtype=dtype)
-    if point_map not in ("features", "induced"):
-        raise ValueError(f"unknown point_map {point_map!r}: fmap, features or induced")
     p2p_12 = p2p_from_features(s2.learned, s1.learned, dtype=dtype)
     C_21 = fmap_from_p2p(p2p_12, s2.evecs[:, :k], s1.evecs[:, :k])
     if point_map == "induced":
