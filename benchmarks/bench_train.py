@@ -94,6 +94,8 @@ def main() -> None:
                         help="the residual MLP's branch_width (default: the preset's; 0: the paper's block)")
     parser.add_argument("--coupling-samples", type=int, default=None,
                         help="the DiffusionNet coupling term's sampled vertices (default: the config's; 0: every vertex)")
+    parser.add_argument("--vertices", type=int, default=5000,
+                        help="vertices of each synthetic shape (whole shapes for the DiffusionNet preset)")
     parser.add_argument("--backbone", choices=["resmlp", "diffusion"], default=None,
                         help="default: diffusion for the config's diffusion.preset, else resmlp")
     args = parser.parse_args()
@@ -112,7 +114,7 @@ def main() -> None:
     cfg, tcfg = configs_from_run(RunSpec.from_config(fields, preset, overrides, device="cpu"))
     if diffusion:  # the network keeps its input's width (as training does): the WKS energies
         cfg = SurfmnetConfig.from_dict({**cfg.to_dict(), "in_dim": int(config["preprocess"]["wks"]["n_energies"])})
-    V, K, D = 5000, 150, cfg.in_dim
+    V, K, D = args.vertices, 150, cfg.in_dim
     g = torch.Generator().manual_seed(0)
     shapes = synthetic_shapes(V, K, D, g, diffusion_k=cfg.diffusion_k if diffusion else 0)
     B, n = tcfg.batch_size, tcfg.n_samples

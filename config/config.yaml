@@ -208,6 +208,11 @@ studies:
       cosine_900: &diffusion_cosine_900 {<<: *diffusion_preset_900, lr_schedule: cosine}
       cosine_900_seed1: {<<: *diffusion_cosine_900, seed: 1}
       cosine_900_seed2: {<<: *diffusion_cosine_900, seed: 2}
+      # twice the preset's steps; on dataset faust_remeshed_coarse (trained on FAUST_r decimated to 2500 vertices,
+      # scored on the 5k validation pairs) about the time of preset_900 on the 5k shapes
+      preset_1800: &diffusion_preset_1800 {<<: *diffusion_preset_900, n_steps: 1800, snapshot_every: 600}
+      preset_1800_seed1: {<<: *diffusion_preset_1800, seed: 1}
+      preset_1800_seed2: {<<: *diffusion_preset_1800, seed: 2}
 
 datasets:
   synthetic:
@@ -226,6 +231,18 @@ datasets:
     split: {train: [0, 70], val: [70, 80], test: [80, 100]}
   faust_remeshed:
     ground_truth: vts
+    split: {train: [0, 70], val: [70, 80], test: [80, 100]}
+  # FAUST_r's shapes decimated to 2500 of their vertices, and FAUST_r with its networks trained on those: the
+  # diffusion study's coarse arms (results/studies/faust_remeshed_coarse/diffusion/<arm>)
+  faust_remeshed_2k5:
+    path: data/faust_remeshed
+    ground_truth: none
+    remesh: {target_vertices: 2500, style: decimated}
+    split: {train: [0, 70], val: [70, 80], test: [80, 100]}
+  faust_remeshed_coarse:
+    path: data/faust_remeshed
+    ground_truth: vts
+    train_from: faust_remeshed_2k5
     split: {train: [0, 70], val: [70, 80], test: [80, 100]}
   faust_5k:                 # FAUST remeshed here, independently per shape, carrying ground truth
     path: data/faust

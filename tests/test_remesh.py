@@ -1,4 +1,5 @@
-"""Tests for surfmnet.geometry.remesh: independent remeshing (isotropic, graded, anisotropic, marching, shuffled)."""
+"""Tests for surfmnet.geometry.remesh: independent remeshing (isotropic, graded, anisotropic, marching, shuffled)
+and decimation."""
 
 from __future__ import annotations
 
@@ -164,6 +165,22 @@ def test_shuffled_remesh_is_the_isotropic_mesh_in_a_seeded_order(fine_sphere):
     assert {tuple(sorted(t)) for t in to_iso[fs].tolist()} == {tuple(sorted(t)) for t in fi.tolist()}
     assert np.array_equal(remesh(*fine_sphere, target_vertices=500, style="shuffled", seed=1)[0], vs)
     assert not np.array_equal(remesh(*fine_sphere, target_vertices=500, style="shuffled", seed=2)[0], vs)
+
+
+@pytest.mark.parametrize("genus", [0, 1])
+def test_decimated_keeps_a_subset_of_the_vertices_at_the_exact_count_and_the_topology(fine_sphere, genus):
+    if genus:
+        torus = trimesh.creation.torus(major_radius=1.0, minor_radius=0.4, major_sections=80, minor_sections=40)
+        v0, f0 = np.asarray(torus.vertices, dtype=np.float64), np.asarray(torus.faces, dtype=np.int64)
+    else:
+        v0, f0 = fine_sphere
+    v, f = remesh(v0, f0, target_vertices=800, style="decimated")
+    assert len(v) == 800 and is_closed_manifold(v, f)
+    assert trimesh.Trimesh(v, f, process=False).euler_number == 2 - 2 * genus
+    # each kept vertex is one of the input's, exactly
+    _, index = np.unique(np.vstack([v0, v]), axis=0, return_inverse=True)
+    assert set(index[len(v0):].tolist()) <= set(index[: len(v0)].tolist())
+    assert abs(surface_area(v, f) / surface_area(v0, f0) - 1.0) < 0.02
 
 
 def test_shuffle_vertices_keeps_the_triangles():

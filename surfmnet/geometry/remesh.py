@@ -1,4 +1,5 @@
-"""Independent remeshing of a shape (isotropic, graded, anisotropic, marching cubes, shuffled) with pymeshlab.
+"""Independent remeshing of a shape (isotropic, graded, anisotropic, marching cubes, shuffled) with pymeshlab,
+and decimation to a subset of its vertices.
 
 Ground truth is carried through it by :mod:`surfmnet.geometry.transfer`.
 
@@ -117,7 +118,7 @@ def _largest_component(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray
 #: shorter, so several times the other half's vertices per area); ``marching``: marching cubes on the signed distance
 #: sampled on a regular grid (MeshLab's uniform resampling; many slivers, vertices off the input
 #: surface by a fraction of a cell); ``shuffled``: isotropic, then the vertices in a random order
-REMESH_STYLES = ("isotropic", "adaptive", "anisotropic", "graded", "marching", "shuffled")
+REMESH_STYLES = ("isotropic", "adaptive", "anisotropic", "graded", "marching", "shuffled", "decimated")
 ANISOTROPY = 2.0
 GRADED_COARSENING = 2.5
 #: marching cubes' cell / the isotropic edge length of the same vertex count (a marching-cubes surface
@@ -186,6 +187,20 @@ def _remesh_once(verts: np.ndarray, faces: np.ndarray, length: float, iterations
     ms.meshing_remove_null_faces()
     ms.meshing_remove_duplicate_faces()
     ms.meshing_remove_unreferenced_vertices()
+    return _largest_of(ms)
+
+
+def _decimate(verts: np.ndarray, faces: np.ndarray, target_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+    """Quadric edge collapse (MeshLab) to ``target_vertices``, topology preserved, each collapse keeping one
+    of its two vertices (no optimal placement): the output's vertices are a subset of the input's."""
+    euler = len(verts) - len(half_edges(faces)) // 2 + len(faces)  # V - E + F of the input
+    ms = _mesh_set(verts, faces)
+    ms.meshing_remove_unreferenced_vertices()
+    ms.meshing_decimation_quadric_edge_collapse(
+        targetfacenum=int(2 * (target_vertices - euler)),  # F = 2V - 2 chi on a closed triangle mesh
+        qualitythr=0.3, preserveboundary=False, preservenormal=True, preservetopology=True,
+        optimalplacement=False, planarquadric=True, autoclean=True, selected=False,
+    )
     return _largest_of(ms)
 
 
@@ -288,7 +303,9 @@ def remesh(
         Maximum number of remeshing runs.
     style : str, default ``REMESH_STYLES[0]`` ("isotropic", the schema's ``remesh.style`` default)
         One of :data:`REMESH_STYLES` (the others give the robustness benchmarks their
-        differently sampled meshes).
+        differently sampled meshes). ``decimated`` is one quadric edge collapse to the target, whose
+        vertices are a subset of the input's (coarse copies for training); ``tol`` and ``max_tries``
+        do not apply to it.
 
     Returns
     -------
@@ -309,6 +326,12 @@ def remesh(
         raise ValueError("target_vertices must be at least 4")
     if style not in REMESH_STYLES:
         raise ValueError(f"remesh style must be one of {REMESH_STYLES}, got {style!r}")
+    if style == "decimated":
+        nv, nf = _decimate(v, f, target_vertices)
+        if not is_closed_manifold(nv, nf):
+            raise RuntimeError(f"remesh: decimation to {target_vertices} vertices gave no closed manifold "
+                               f"({len(nv)} vertices)")
+        return nv, nf
     length = target_edge_length(surface_area(v, f), target_vertices)
     best: tuple[float, np.ndarray, np.ndarray] | None = None
     history: list[tuple[float, int]] = []

@@ -220,12 +220,12 @@ def variant_run(wildcards):
     )
 
 
-def variant_operators(wildcards, shapes):
-    """DiffusionNet operator files of `shapes` of the wildcards' dataset when the study variant's backbone is
-    diffusion, else none."""
+def variant_operators(wildcards, dataset, shapes):
+    """DiffusionNet operator files of `shapes` of `dataset` when the study variant's backbone is diffusion,
+    else none."""
     if variant_run(wildcards).get("backbone") != "diffusion":
         return []
-    return operator_files(wildcards.dataset, shapes)
+    return operator_files(dataset, shapes)
 
 
 def surfmnet_operators(wildcards):

@@ -6,14 +6,14 @@
 #   results/studies/<d>/schedule.md         steps, learning-rate schedules, samples and early stopping (error vs time)
 #   results/studies/<d>/diffusion.md        DiffusionNet variants (dropout, the map solve's mask, ...) at equal steps
 #   results/studies/<d>/texture             texture-transfer pictures for a few test pairs
-# All train on the train split alone (not `val`) with `studies.preset` (else the dataset's preset; the diffusion
+# All train on the train split alone (not `val`; of `train_from`'s dataset where the dataset sets one) with `studies.preset` (else the dataset's preset; the diffusion
 # study: `diffusion.preset`) and the first of `train.seeds`, and are evaluated on validation pairs (`split.val`), never on test pairs.
 
 
 use rule train as train_variant with:
     input:
-        caches=lambda w: cache_files(w.dataset, dataset_of(w).train),
-        operators=lambda w: variant_operators(w, dataset_of(w).train),
+        caches=lambda w: cache_files(training_source(w).name, training_source(w).train),
+        operators=lambda w: variant_operators(w, training_source(w).name, training_source(w).train),
         monitor=lambda w: monitor_caches(w, variant_run(w)),
         monitor_operators=lambda w: monitor_operators(w, variant_run(w)),
     output:
@@ -61,7 +61,7 @@ rule evaluate_snapshots:
         snapshots="results/studies/{dataset}/{study}/{variant}/snapshots",
         caches=lambda w: cache_files(w.dataset, study_shapes(dataset_of(w))),
         geodesics=lambda w: geodesic_files(w.dataset, study_evaluated(dataset_of(w))),
-        operators=lambda w: variant_operators(w, study_shapes(dataset_of(w))),
+        operators=lambda w: variant_operators(w, w.dataset, study_shapes(dataset_of(w))),
     output:
         curve="results/studies/{dataset}/{study}/{variant}/curve.json",
         evals=directory("results/studies/{dataset}/{study}/{variant}/snapshot_evals"),

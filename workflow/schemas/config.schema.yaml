@@ -535,14 +535,15 @@ properties:
           properties:
             target_vertices: {type: integer, minimum: 100}
             style:
-              enum: [isotropic, adaptive, anisotropic, graded, marching, shuffled]
+              enum: [isotropic, adaptive, anisotropic, graded, marching, shuffled, decimated]
               default: isotropic
               description: >
                 isotropic (uniform edges), adaptive (MeshLab's curvature-adaptive density),
                 anisotropic (triangles elongated 2:1 along the principal axis), graded (one half of
                 the surface ~5x denser than the other), marching (marching cubes on the signed
-                distance: slivers, vertices off the surface) or shuffled (isotropic, vertices in a
-                random order); surfmnet/geometry/remesh.py
+                distance: slivers, vertices off the surface), shuffled (isotropic, vertices in a
+                random order) or decimated (quadric edge collapse keeping a subset of the vertices, for
+                coarse training copies); surfmnet/geometry/remesh.py
         preset:
           description: training preset for this dataset (overrides train.preset)
           type: string
