@@ -446,6 +446,34 @@ def test_a_cross_dataset_setting_over_another_folder_reuses_its_preprocessing(tm
     assert "results/geodesics/blobs_finer/blob3.h5" in planned_inputs(out)["evaluate"]
 
 
+def test_a_study_of_a_train_from_dataset_trains_on_the_coarse_copies_and_scores_its_own_validation_pairs(tmp_path):
+    import trimesh
+
+    config = small_config()
+    split = {"train": [0, 3], "val": [3, 5], "test": [5, 6]}
+    config["datasets"]["blobs"] = {"ground_truth": "identity", "split": split}
+    config["datasets"]["blobs_coarse"] = {"path": "data/blobs", "ground_truth": "none", "split": split,
+                                          "remesh": {"target_vertices": 100, "style": "decimated"}}
+    config["datasets"]["blobs_trained_coarse"] = {"path": "data/blobs", "ground_truth": "identity", "split": split,
+                                                  "train_from": "blobs_coarse"}
+    project = make_project(tmp_path, config)
+    (project / "data" / "blobs" / "off").mkdir(parents=True)
+    for i in range(6):
+        trimesh.creation.icosphere(2).export(project / "data" / "blobs" / "off" / f"blob{i}.off")
+    out = snakemake(project, "-n", "results/studies/blobs_trained_coarse/diffusion/preset_900/curve.json").stdout
+    inputs = planned_inputs(out)
+    trained = inputs["train_variant"]
+    # trains on the coarse train shapes and monitors the coarse validation shapes (preset_900 monitors)
+    assert {f"results/{kind}/blobs_coarse/blob{i}.h5" for kind in ("cache", "operators") for i in range(5)} \
+        <= set(trained)
+    assert not [f for f in trained if "/blobs/" in f or "blobs_trained_coarse" in f]
+    # scored on the full-resolution validation pairs, read from the files of the dataset over the same folder
+    scored = inputs["evaluate_snapshots"]
+    assert {"results/cache/blobs/blob3.h5", "results/geodesics/blobs/blob4.h5"} <= set(scored)
+    assert not [f for f in scored if "blobs_coarse" in f]
+    assert "blob5" not in out  # never a test shape
+
+
 def planned_resources(proc_stdout: str) -> dict[str, dict[str, str]]:
     """The resources of the first planned job of each rule, from a dry run's output, with its
     ``threads`` (a dry run prints them only above one)."""
