@@ -74,6 +74,7 @@ model:
 diffusion:
   descriptor: wks           # wks | shot | hks | xyz (xyz: randomly rotated in training)
   preset: diffusion_cpu
+  train_vertices: null      # train on copies decimated to this many vertices (null: on the shapes as they are)
   model: {backbone: diffusion, n_blocks: 4, width: 128, out_dim: 128, diffusion_k: 128, k_eig: 80,
           enabled: [true, true, true, false], e3_evals: normalised, weights: [1.0e+3, 1.0e+3, 1.0e+3, 1.0e+5],
           fmap_lambda: 0.01, fmap_mask: resolvent, coupling_weight: 1000.0, coupling_samples: 1000}

@@ -163,7 +163,9 @@ class RunSpec:
     preset's entries over it, then a study variant's ``overrides``: whatever is named last wins, so a
     preset's ``k_eig`` is the network's K. The split into model and schedule fields, and the check of
     every name, happen where the run is built (:func:`surfmnet.methods.train_config.configs_from_run`).
-    ``preset``: the preset's name; ``seed``, ``descriptor``, ``device``: as the ``train`` section.
+    ``preset``: the preset's name; ``seed``, ``descriptor``, ``device``: as the ``train`` section;
+    ``train_vertices``: the training shapes are copies decimated to this many vertices (None: the shapes as
+    they are; ``diffusion.train_vertices``).
     """
 
     fields: Mapping[str, Any]
@@ -171,12 +173,13 @@ class RunSpec:
     seed: int = 0
     descriptor: str = "shot"
     device: str = "auto"
+    train_vertices: int | None = None
 
     @classmethod
     def from_config(cls, model: Mapping[str, Any], preset: Mapping[str, Any],
                     overrides: Mapping[str, Any] | None = None, **run: Any) -> RunSpec:
         """From a ``model`` section, a preset (with its ``name``, as ``named_preset`` gives it) and a
-        study variant's ``overrides``; ``run``: ``seed``, ``descriptor``, ``device``."""
+        study variant's ``overrides``; ``run``: ``seed``, ``descriptor``, ``device``, ``train_vertices``."""
         merged = {**model, **{k: v for k, v in preset.items() if k != "name"}, **(overrides or {})}
         return cls(fields=merged, preset=str(preset.get("name", "custom")), **run)
 

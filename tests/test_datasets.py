@@ -93,3 +93,38 @@ def test_a_dataset_over_another_folder_with_the_same_preprocessing_reads_its_fil
     homes = preprocessing_homes(resolve_datasets(config, root=tmp_path))
     assert homes == {"blobs": "blobs", "cross": "blobs", "other": "other", "finer": "finer",
                      "remeshed": "remeshed", "no_truth": "no_truth"}
+
+
+def test_decimated_copies_keep_the_splits_drop_the_truth_and_share_files_with_a_registered_twin(tmp_path):
+    from surfmnet.workflow.datasets import (
+        decimated_copy_name,
+        preprocessing_homes,
+        resolve_datasets,
+        with_decimated_copies,
+    )
+
+    folder = tmp_path / "data" / "blobs" / "off"
+    folder.mkdir(parents=True)
+    for i in range(4):
+        trimesh.creation.icosphere(2).export(folder / f"b{i}.off")
+    split = {"train": [0, 2], "val": [2, 3], "test": [3, 4]}
+    config = {"data_dir": "data", "preprocess": {"k_eig": 40}, "datasets": {
+        "blobs": {"ground_truth": "identity", "split": split},
+        "blobs_elsewhere": {"path": "data/blobs", "ground_truth": "identity", "models_from": "blobs",
+                            "split": {"test": [3, 4]}},
+        "blobs_300": {"path": "data/blobs", "ground_truth": "none", "split": split,
+                      "remesh": {"target_vertices": 300, "style": "decimated"}}}}
+    plain = resolve_datasets(config, root=tmp_path)
+    assert with_decimated_copies(plain, []) == plain
+    datasets = with_decimated_copies(plain, [300, 150])
+    copy = datasets[decimated_copy_name("blobs", 300)]
+    assert copy.name == "blobs.decimated300" and copy.shapes == plain["blobs"].shapes
+    assert (copy.train, copy.val, copy.test) == (plain["blobs"].train, plain["blobs"].val, plain["blobs"].test)
+    assert copy.ground_truth == "none" and (copy.remesh_target, copy.remesh_style) == (300, "decimated")
+    assert "blobs.decimated150" in datasets
+    assert decimated_copy_name("blobs_elsewhere", 300) not in datasets  # it trains nothing
+    # the copy is the registered 300-vertex dataset's preprocessing: its files are read, not made again
+    homes = preprocessing_homes(datasets)
+    assert homes["blobs.decimated300"] == "blobs_300" and homes["blobs.decimated150"] == "blobs.decimated150"
+    with pytest.raises(ValueError, match="blobs.decimated300"):
+        with_decimated_copies({**plain, "blobs.decimated300": plain["blobs"]}, [300])

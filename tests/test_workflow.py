@@ -654,6 +654,33 @@ def test_diffusion_methods_plan_operators_only_where_needed(tmp_path):
     assert proc.returncode != 0 and "diffusion.model.diffusion_k" in proc.stdout + proc.stderr
 
 
+def test_diffusion_train_vertices_trains_and_monitors_on_decimated_copies_and_evaluates_on_the_shapes(tmp_path):
+    config = small_config()
+    config["datasets"]["synthetic"]["generator"]["n_shapes"] = 7
+    config["datasets"]["synthetic"]["split"] = {"train": [0, 3], "val": [3, 5], "test": [5, 7]}
+    config["evaluate"]["methods"] = ["diffusion_sub", "surfmnet_sub"]
+    config["presets"]["smoke_diffusion"]["monitor_every"] = 5
+    config["diffusion"]["train_vertices"] = 300
+    project = make_project(tmp_path, config)
+    out = snakemake(project, "-n", "results/synthetic").stdout
+    inputs = planned_inputs(out)
+    copies = {f"results/{kind}/synthetic.decimated300/shape_00{i}.h5" for kind in ("cache", "operators")
+              for i in range(5)}  # sub: train + val; the monitor: val
+    assert copies <= set(inputs["train_diffusion"])
+    assert not [f for f in inputs["train_diffusion"] if "/synthetic/" in f]
+    assert not [f for f in inputs["train"] if "decimated" in f]  # SURFMNet trains on the shapes as they are
+    assert not [f for f in inputs["evaluate"] if "decimated" in f]
+    assert "shape_005" not in " ".join(f for f in out.splitlines() if "decimated300" in f)  # no test shape
+    assert "results/mesh/synthetic.decimated300/shape_000.h5" in out  # each copy is preprocessed as a shape
+    # a diffusion study variant sets its own
+    config["studies"]["diffusion"]["variants"] = {"coarse": {"train_vertices": 200}}
+    (project / "config" / "config.yaml").write_text(yaml.safe_dump(config))
+    out = snakemake(project, "-n", "results/studies/synthetic/diffusion/coarse/curve.json").stdout
+    trained = planned_inputs(out)["train_variant"]
+    assert "results/cache/synthetic.decimated200/shape_000.h5" in trained
+    assert not [f for f in trained if "/synthetic/" in f or "decimated300" in f]
+
+
 def test_protocol_and_remeshing_studies_plan(tmp_path):
     import trimesh
 

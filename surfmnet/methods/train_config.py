@@ -30,6 +30,8 @@ class TrainConfig:
     descriptor: str = RunSpec.descriptor
     device: str = RunSpec.device
     preset: str = RunSpec.preset
+    #: the training shapes are copies decimated to this many vertices (a record: the caller chose the caches)
+    train_vertices: int | None = RunSpec.train_vertices
     #: ``float32``, or ``bf16``: the descriptor network under bfloat16 autocast (CPUs with BF16
     #: units, recent GPUs); the map solve and the losses stay in float32; ``auto``: bf16 where the
     #: device computes it natively, else float32 (:func:`~surfmnet.methods.devices.resolve_precision`)
@@ -82,7 +84,7 @@ NOT_MODEL_KEYS = ("in_dim", "n_samples", "bn_running_stats", "fmap_eps")
 #: model fields a workflow ``model`` section, a preset or a study override may set
 MODEL_KEYS = tuple(f.name for f in dataclasses.fields(SurfmnetConfig) if f.name not in NOT_MODEL_KEYS)
 #: :class:`TrainConfig` fields a run record carries beside its merged fields, not preset fields
-NOT_SCHEDULE_KEYS = ("seed", "descriptor", "device", "preset")
+NOT_SCHEDULE_KEYS = ("seed", "descriptor", "device", "preset", "train_vertices")
 #: schedule fields of a preset (and of study overrides)
 SCHEDULE_KEYS = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.name not in NOT_SCHEDULE_KEYS)
 
@@ -106,7 +108,7 @@ def configs_from_run(run: RunSpec) -> tuple[SurfmnetConfig, TrainConfig]:
         model["n_samples"] = fields["n_samples"]
     schedule = {name: fields[name] for name in SCHEDULE_KEYS if name in fields}
     train_config = TrainConfig(**schedule, seed=run.seed, descriptor=run.descriptor, device=run.device,
-                               preset=run.preset)
+                               preset=run.preset, train_vertices=run.train_vertices)
     return SurfmnetConfig(**model), train_config
 
 

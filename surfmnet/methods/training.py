@@ -410,7 +410,8 @@ def _train_run(cache_paths, model_out, log_csv, model_config, train_config, resu
     info = {"seconds": seconds, "seconds_per_step": seconds / max(done, 1), "steps": end, "final": last,
             "device": str(device), "device_name": describe_device(device), "precision": run.precision,
             "n_shapes": len(shapes), "shapes": [s.name for s in shapes],
-            "preprocess": shapes[0].params, "descriptor": train_config.descriptor}
+            "preprocess": shapes[0].params, "descriptor": train_config.descriptor,
+            "train_vertices": train_config.train_vertices}
     if screening is not None:
         info.update(seed=train_config.seed, restarts={
             "seeds": [int(s) for s in screening["scores"]], "scores": list(screening["scores"].values()),

@@ -11,8 +11,8 @@ from __future__ import annotations
 import json
 import logging
 import re
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field, replace
 from itertools import combinations
 from pathlib import Path
 from typing import Any
@@ -187,6 +187,31 @@ def resolve_dataset(name: str, entry: Mapping[str, Any] | None, data_dir: str | 
         models_from=entry.get("models_from"),
         remesh_style=remesh.get("style"),
     )
+
+
+def decimated_copy_name(name: str, vertices: int) -> str:
+    """The name of dataset ``name``'s copy decimated to ``vertices`` (see :func:`with_decimated_copies`)."""
+    return f"{name}.decimated{vertices}"
+
+
+def with_decimated_copies(datasets: Mapping[str, Dataset], counts: Iterable[int]) -> dict[str, Dataset]:
+    """``datasets`` and, for each vertex count in ``counts``, a copy of each dataset that trains networks (no
+    ``models_from``) whose shapes are decimated to that count (remesh style ``decimated``, from the dataset's
+    own meshes; shapes with fewer vertices are kept as they are), named :func:`decimated_copy_name`: what a
+    run's ``train_vertices`` trains on. A copy has its dataset's splits and no ground truth (nothing is
+    evaluated on it)."""
+    out = dict(datasets)
+    for vertices in counts:
+        for name, ds in datasets.items():
+            if ds.models_from is not None:
+                continue
+            copy = decimated_copy_name(name, vertices)
+            if copy in datasets:
+                raise ValueError(f"dataset {copy!r} is registered, but it is the name of {name!r}'s copy "
+                                 f"decimated to {vertices} vertices (train_vertices); rename it")
+            out[copy] = replace(ds, name=copy, ground_truth="none", remesh_target=int(vertices),
+                                remesh_style="decimated", generator=None, registered=True)
+    return out
 
 
 def preprocessing_key(ds: Dataset) -> str:

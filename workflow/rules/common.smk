@@ -18,7 +18,13 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 # modules are imported here: every Snakemake invocation (and every cluster job) parses this file.
 sys.path.insert(0, str(Path(workflow.basedir).parent))
 from surfmnet.workflow.codeversion import code_version  # noqa: E402
-from surfmnet.workflow.datasets import NAME_PATTERN, preprocessing_homes, resolve_datasets  # noqa: E402
+from surfmnet.workflow.datasets import (  # noqa: E402
+    NAME_PATTERN,
+    decimated_copy_name,
+    preprocessing_homes,
+    resolve_datasets,
+    with_decimated_copies,
+)
 from surfmnet.methods.names import METHOD_PATTERN, parse_method  # noqa: E402
 from surfmnet.workflow.settings import (  # noqa: E402
     basis_sizes,
@@ -37,7 +43,16 @@ coalesce_reevaluation_timers()
 
 check_config(config)
 
-DATASETS = resolve_datasets(config, root=".")
+# every vertex count a training may be fed decimated copies at (diffusion.train_vertices, the diffusion study's
+# variants): each dataset gets a copy per count, built only where a training reads it
+TRAIN_VERTICES = sorted(
+    (
+        {config["diffusion"]["train_vertices"]}
+        | {v.get("train_vertices") for v in config["studies"]["diffusion"]["variants"].values()}
+    )
+    - {None}
+)
+DATASETS = with_decimated_copies(resolve_datasets(config, root="."), TRAIN_VERTICES)
 GENERATED = [name for name, d in DATASETS.items() if d.generator is not None]
 # a dataset over another's folder with the same preprocessing reads that dataset's per-shape files
 HOMES = preprocessing_homes(DATASETS)
@@ -112,21 +127,26 @@ def gt_file(wildcards):
     return [str(path)] if path is not None else []
 
 
-def training_source(wildcards):
-    """The dataset whose shapes the wildcards' networks train on: its own, or `train_from`'s."""
+def training_source(wildcards, run=None):
+    """The dataset whose shapes the wildcards' networks train on: its own, or `train_from`'s; that
+    dataset's decimated copy where the run (a RunSpec) sets `train_vertices`."""
     ds = dataset_of(wildcards)
-    return DATASETS[ds.train_from] if ds.train_from else ds
+    source = DATASETS[ds.train_from] if ds.train_from else ds
+    if run is not None and run.train_vertices:
+        return DATASETS[decimated_copy_name(source.name, run.train_vertices)]
+    return source
 
 
-def training_caches(wildcards, setting):
-    """Caches a model of this dataset trains on: its own, or `train_from`'s (cross-dataset setting)."""
-    source = training_source(wildcards)
+def training_caches(wildcards, setting, run=None):
+    """Caches a model of this dataset trains on: its own, or `train_from`'s (cross-dataset setting),
+    decimated where the run says so (training_source)."""
+    source = training_source(wildcards, run)
     return cache_files(source.name, source.shapes_for(setting))
 
 
-def training_operators(wildcards, setting):
+def training_operators(wildcards, setting, run=None):
     """DiffusionNet operator files of the shapes a model trains on (as training_caches)."""
-    source = training_source(wildcards)
+    source = training_source(wildcards, run)
     return operator_files(source.name, source.shapes_for(setting))
 
 
@@ -137,7 +157,7 @@ def monitored_shapes(wildcards, run):
     pairs of the shapes it trains on (surfmnet.methods.training.train)."""
     if not run.get("monitor_every"):
         return None
-    source = training_source(wildcards)
+    source = training_source(wildcards, run)
     if len(source.val) < 2:
         if hasattr(wildcards, "setting"):
             return None
@@ -179,17 +199,20 @@ def operator_input(wildcards):
     return operator_files(wildcards.dataset, dataset_of(wildcards).test)
 
 
-def run_spec(wildcards, chosen=None, overrides=None, diffusion=False, seed=None):
+def run_spec(wildcards, chosen=None, overrides=None, diffusion=False, seed=None, **vertices):
     """The run record (surfmnet.specs.RunSpec) of a training of the wildcards' dataset: the `model` section
     (diffusion: with `diffusion.model` over it), the preset `chosen` (default: the dataset's; diffusion:
     `diffusion.preset`) over that, a study variant's `overrides` last; seeded by ``seed``, else the `seed`
-    wildcard (studies: the first of `train.seeds`)."""
+    wildcard (studies: the first of `train.seeds`); ``vertices``: a variant's own `train_vertices`
+    (diffusion: default `diffusion.train_vertices`)."""
     if diffusion:
         model, descriptor = diffusion_fields(config), config["diffusion"]["descriptor"]
         chosen = chosen or diffusion_preset()
+        train_vertices = vertices.get("train_vertices", config["diffusion"]["train_vertices"])
     else:
         model, descriptor = config["model"], config["train"]["descriptor"]
         chosen = chosen or preset(wildcards)
+        train_vertices = vertices.get("train_vertices")
     return RunSpec.from_config(
         model,
         chosen,
@@ -197,6 +220,7 @@ def run_spec(wildcards, chosen=None, overrides=None, diffusion=False, seed=None)
         seed=int(getattr(wildcards, "seed", STUDY_SEED)) if seed is None else seed,
         descriptor=descriptor,
         device=config["train"]["device"],
+        train_vertices=train_vertices,
     )
 
 
@@ -217,7 +241,13 @@ def variant_run(wildcards):
         overrides,
         diffusion=wildcards.study == "diffusion",
         seed=overrides.pop("seed", None),
+        **({"train_vertices": overrides.pop("train_vertices")} if "train_vertices" in overrides else {}),
     )
+
+
+def variant_source(wildcards):
+    """The dataset a study variant trains on (training_source of its run)."""
+    return training_source(wildcards, variant_run(wildcards))
 
 
 def variant_operators(wildcards, dataset, shapes):
@@ -232,7 +262,7 @@ def surfmnet_operators(wildcards):
     """Operator files `train` needs: its training shapes' when the run's backbone is diffusion, else none."""
     if run_spec(wildcards).get("backbone") != "diffusion":
         return []
-    return training_operators(wildcards, wildcards.setting)
+    return training_operators(wildcards, wildcards.setting, run_spec(wildcards))
 
 
 def cache_files(dataset, shapes):

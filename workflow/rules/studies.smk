@@ -12,8 +12,8 @@
 
 use rule train as train_variant with:
     input:
-        caches=lambda w: cache_files(training_source(w).name, training_source(w).train),
-        operators=lambda w: variant_operators(w, training_source(w).name, training_source(w).train),
+        caches=lambda w: cache_files(variant_source(w).name, variant_source(w).train),
+        operators=lambda w: variant_operators(w, variant_source(w).name, variant_source(w).train),
         monitor=lambda w: monitor_caches(w, variant_run(w)),
         monitor_operators=lambda w: monitor_operators(w, variant_run(w)),
     output:

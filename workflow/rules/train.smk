@@ -35,8 +35,8 @@ rule train:
 
 use rule train as train_diffusion with:
     input:
-        caches=lambda w: training_caches(w, w.setting),
-        operators=lambda w: training_operators(w, w.setting),
+        caches=lambda w: training_caches(w, w.setting, diffusion_run(w)),
+        operators=lambda w: training_operators(w, w.setting, diffusion_run(w)),
         monitor=lambda w: monitor_caches(w, diffusion_run(w)),
         monitor_operators=lambda w: monitor_operators(w, diffusion_run(w)),
     output:

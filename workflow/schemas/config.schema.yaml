@@ -221,6 +221,10 @@ $defs:
     allOf: [{$ref: "#/$defs/model"}, {$ref: "#/$defs/schedule"}]
     properties:
       seed: {type: integer, minimum: 0, description: "the variant's training seed (default: the first of train.seeds)"}
+      train_vertices:
+        type: [integer, "null"]
+        minimum: 100
+        description: "the diffusion study: the variant's diffusion.train_vertices (default: the section's)"
       snapshot_every:
         type: integer
         minimum: 1
@@ -342,6 +346,14 @@ properties:
         default: wks
         description: "input of the network (xyz: centred coordinates, randomly rotated in training)"
       preset: {type: string, default: diffusion_cpu, description: the schedule (a key of `presets`)}
+      train_vertices:
+        type: [integer, "null"]
+        minimum: 100
+        default: null
+        description: >
+          train (and monitor) the DiffusionNet methods on copies of their training shapes decimated to this
+          many vertices (remesh style decimated, shapes with fewer kept as they are; a step's cost grows
+          linearly with the vertex count); evaluation stays on the shapes as they are. null: train on them too
       model:
         $ref: "#/$defs/model"
         unevaluatedProperties: false
