@@ -214,6 +214,10 @@ studies:
       preset_1800: &diffusion_preset_1800 {<<: *diffusion_preset_900, n_steps: 1800, snapshot_every: 600}
       preset_1800_seed1: {<<: *diffusion_preset_1800, seed: 1}
       preset_1800_seed2: {<<: *diffusion_preset_1800, seed: 2}
+      # preset_900 at half the learning rate: on the coarse copies two of three seeds jumped at 1e-3
+      half_lr_900: &diffusion_half_lr_900 {<<: *diffusion_preset_900, lr: 5.0e-4}
+      half_lr_900_seed1: {<<: *diffusion_half_lr_900, seed: 1}
+      half_lr_900_seed2: {<<: *diffusion_half_lr_900, seed: 2}
 
 datasets:
   synthetic:
