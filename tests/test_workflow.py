@@ -54,6 +54,16 @@ def make_project(tmp_path: Path, config: dict | None = None, with_package: bool 
     return tmp_path
 
 
+def write_spheres(project: Path, folder: str, n: int, stem: str = "blob{i}") -> None:
+    """``n`` icospheres as the meshes of ``data/<folder>/off/``, named by ``stem`` (formatted with ``i``)."""
+    import trimesh
+
+    off = project / "data" / folder / "off"
+    off.mkdir(parents=True)
+    for i in range(n):
+        trimesh.creation.icosphere(2).export(off / f"{stem.format(i=i)}.off")
+
+
 def snakemake(project: Path, *args: str, check: bool = True) -> subprocess.CompletedProcess:
     # the timeout guards against a hang, not a slow run: the studies' run took over 900 s on a loaded host
     proc = subprocess.run([*SNAKEMAKE, "--cores", "2", *args], cwd=project, capture_output=True, text=True,
@@ -412,21 +422,15 @@ def test_overlapping_split_ranges_are_rejected(tmp_path):
 
 
 def test_cross_dataset_setting_trains_on_the_other_dataset(tmp_path):
-    import trimesh
-
     config = small_config()
     config["datasets"]["cross"] = {"path": "data/mine", "train_from": "synthetic", "ground_truth": "none"}
     project = make_project(tmp_path, config)
-    (project / "data" / "mine" / "off").mkdir(parents=True)
-    for i in range(3):
-        trimesh.creation.icosphere(2).export(project / "data" / "mine" / "off" / f"blob{i}.off")
+    write_spheres(project, "mine", 3)
     out = snakemake(project, "-n", "results/models/cross/seed0/surfmnet_sub.pt").stdout
     assert "results/cache/synthetic/shape_000.h5" in out and "results/cache/cross/blob0.h5" not in out
 
 
 def test_a_cross_dataset_setting_over_another_folder_reuses_its_preprocessing(tmp_path):
-    import trimesh
-
     config = small_config()
     config["datasets"]["blobs"] = {"ground_truth": "identity", "split": {"train": [0, 2], "test": [2, 4]}}
     config["datasets"]["blobs_again"] = {"path": "data/blobs", "ground_truth": "identity", "models_from": "blobs",
@@ -434,9 +438,7 @@ def test_a_cross_dataset_setting_over_another_folder_reuses_its_preprocessing(tm
     config["datasets"]["blobs_finer"] = {**config["datasets"]["blobs_again"],
                                          "preprocess": {"geodesics": {"radius": 0.2}}}
     project = make_project(tmp_path, config)
-    (project / "data" / "blobs" / "off").mkdir(parents=True)
-    for i in range(4):
-        trimesh.creation.icosphere(2).export(project / "data" / "blobs" / "off" / f"blob{i}.off")
+    write_spheres(project, "blobs", 4)
     out = snakemake(project, "-n", "results/eval/blobs_again/seed0/surfmnet_all").stdout
     inputs = planned_inputs(out)
     assert "results/cache/blobs/blob2.h5" in inputs["evaluate"] and "results/geodesics/blobs/blob3.h5" in inputs["evaluate"]
@@ -447,8 +449,6 @@ def test_a_cross_dataset_setting_over_another_folder_reuses_its_preprocessing(tm
 
 
 def test_a_study_of_a_train_from_dataset_trains_on_the_coarse_copies_and_scores_its_own_validation_pairs(tmp_path):
-    import trimesh
-
     config = small_config()
     split = {"train": [0, 3], "val": [3, 5], "test": [5, 6]}
     config["datasets"]["blobs"] = {"ground_truth": "identity", "split": split}
@@ -457,9 +457,7 @@ def test_a_study_of_a_train_from_dataset_trains_on_the_coarse_copies_and_scores_
     config["datasets"]["blobs_trained_coarse"] = {"path": "data/blobs", "ground_truth": "identity", "split": split,
                                                   "train_from": "blobs_coarse"}
     project = make_project(tmp_path, config)
-    (project / "data" / "blobs" / "off").mkdir(parents=True)
-    for i in range(6):
-        trimesh.creation.icosphere(2).export(project / "data" / "blobs" / "off" / f"blob{i}.off")
+    write_spheres(project, "blobs", 6)
     out = snakemake(project, "-n", "results/studies/blobs_trained_coarse/diffusion/preset_900/curve.json").stdout
     inputs = planned_inputs(out)
     trained = inputs["train_variant"]
@@ -682,8 +680,6 @@ def test_diffusion_train_vertices_trains_and_monitors_on_decimated_copies_and_ev
 
 
 def test_protocol_and_remeshing_studies_plan(tmp_path):
-    import trimesh
-
     config = small_config()
     config["evaluate"]["methods"] = ["surfmnet_sub"]
     config["studies"]["protocols"] = {"methods": ["surfmnet_sub"]}
@@ -693,9 +689,7 @@ def test_protocol_and_remeshing_studies_plan(tmp_path):
                                               "split": {"test": [3, 5]}}
     config["studies"]["remeshing"] = {"datasets": ["synthetic_graded"], "methods": ["surfmnet_sub"]}
     project = make_project(tmp_path, config)
-    (project / "data" / "other" / "off").mkdir(parents=True)
-    for i in range(5):
-        trimesh.creation.icosphere(2).export(project / "data" / "other" / "off" / f"shape_{i:03d}.off")
+    write_spheres(project, "other", 5, stem="shape_{i:03d}")
     jobs = planned_jobs(project, "results/studies/synthetic/protocols.md")
     assert jobs["geodesics_dijkstra"] == 2 and jobs["evaluate_ordered_pairs"] == 1 and jobs["protocol_study"] == 1
     out = snakemake(project, "-n", "results/studies/synthetic/remeshing.md").stdout

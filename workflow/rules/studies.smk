@@ -6,8 +6,9 @@
 #   results/studies/<d>/schedule.md         steps, learning-rate schedules, samples and early stopping (error vs time)
 #   results/studies/<d>/diffusion.md        DiffusionNet variants (dropout, the map solve's mask, ...) at equal steps
 #   results/studies/<d>/texture             texture-transfer pictures for a few test pairs
-# All train on the train split alone (not `val`; of `train_from`'s dataset where the dataset sets one) with `studies.preset` (else the dataset's preset; the diffusion
-# study: `diffusion.preset`) and the first of `train.seeds`, and are evaluated on validation pairs (`split.val`), never on test pairs.
+# All train on the train split alone (not `val`; of `train_from`'s dataset where the dataset sets one) with
+# `studies.preset` (else the dataset's preset; the diffusion study: `diffusion.preset`) and the first of
+# `train.seeds`, and are evaluated on validation pairs (`split.val`), never on test pairs.
 
 
 use rule train as train_variant with:
