@@ -53,8 +53,9 @@ presets:
   # diffusion_cpu: the DiffusionNet methods' schedule (whole shapes, two pairs per step; step-bound; bf16
   # autocast where the hardware has it; three candidate seeds of 100 steps, the lowest unsupervised loss going on;
   # the model kept at its lowest unsupervised loss on fixed validation pairs, checked every 100 steps;
+  # at half the rate, on copies decimated to 2500 vertices (diffusion.train_vertices; R7);
   # all chosen by the diffusion study; docs/results.md, "The diffusion study")
-  diffusion_cpu: {batch_size: 2, n_steps: 900, lr: 1.0e-3, n_samples: 0, checkpoint_every: 100, precision: auto,
+  diffusion_cpu: {batch_size: 2, n_steps: 900, lr: 5.0e-4, n_samples: 0, checkpoint_every: 100, precision: auto,
                   restarts: 3, restart_steps: 100, monitor_every: 100}
   # study: the cpu preset's loss and network on a short schedule, for the ablation / K / correlation studies
   study: {<<: *cpu, n_steps: 1500, checkpoint_every: 250}
@@ -74,7 +75,7 @@ model:
 diffusion:
   descriptor: wks           # wks | shot | hks | xyz (xyz: randomly rotated in training)
   preset: diffusion_cpu
-  train_vertices: null      # train on copies decimated to this many vertices (null: on the shapes as they are)
+  train_vertices: 2500      # train on copies decimated to this many vertices (null: on the shapes as they are)
   model: {backbone: diffusion, n_blocks: 4, width: 128, out_dim: 128, diffusion_k: 128, k_eig: 80,
           enabled: [true, true, true, false], e3_evals: normalised, weights: [1.0e+3, 1.0e+3, 1.0e+3, 1.0e+5],
           fmap_lambda: 0.01, fmap_mask: resolvent, coupling_weight: 1000.0, coupling_samples: 1000}
@@ -170,8 +171,9 @@ studies:
     snapshot_every: 400
     variants:
       # the arms up to `resolvent` ran with the defaults of their day, pinned here so that they reproduce: the
-      # coupling term on 2500 samples, the Laplacian mask, one seed (no restarts)
-      as_default: &diffusion_then {coupling_samples: 2500, fmap_mask: laplacian, restarts: 1}   # of 2026-12-18
+      # coupling term on 2500 samples, the Laplacian mask, one seed (no restarts), the rate 1e-3, the 5k shapes
+      as_default: &diffusion_then {coupling_samples: 2500, fmap_mask: laplacian, restarts: 1, lr: 1.0e-3,
+                                   train_vertices: null}   # of 2026-12-18
       cosine: {<<: *diffusion_then, lr_schedule: cosine, warmup_steps: 50}   # the rate decayed to 1% by the end
       dropout: {<<: *diffusion_then, dropout: 0.5}                 # the reference DiffusionNet's p
       float32: &diffusion_float32 {<<: *diffusion_then, precision: float32}   # float32 (before `auto`) against
@@ -196,9 +198,11 @@ studies:
       resolvent_restarts_seed1: {<<: *diffusion_resolvent_restarts, seed: 1}
       resolvent_restarts_seed2: {<<: *diffusion_resolvent_restarts, seed: 2}
       # the preset's own length (900 steps), with the validation loss watched every 100 steps (the model kept at its
-      # lowest; snapshots at 300, 600 and 900 hold the last weights), against the Laplacian mask without restarts
+      # lowest; snapshots at 300, 600 and 900 hold the last weights), against the Laplacian mask without restarts;
+      # the rate and vertices of their day pinned (1e-3, the shapes as they are)
       preset_900: &diffusion_preset_900 {fmap_mask: resolvent, coupling_samples: 1000, restarts: 3, restart_steps: 100,
-                                         batch_size: 2, n_steps: 900, monitor_every: 100, snapshot_every: 300}
+                                         batch_size: 2, n_steps: 900, monitor_every: 100, snapshot_every: 300,
+                                         lr: 1.0e-3, train_vertices: null}
       preset_900_seed1: {<<: *diffusion_preset_900, seed: 1}
       preset_900_seed2: {<<: *diffusion_preset_900, seed: 2}
       laplacian_900: &diffusion_laplacian_900 {<<: *diffusion_preset_900, fmap_mask: laplacian, restarts: 1, restart_steps: 0}

@@ -349,7 +349,7 @@ properties:
       train_vertices:
         type: [integer, "null"]
         minimum: 100
-        default: null
+        default: 2500
         description: >
           train (and monitor) the DiffusionNet methods on copies of their training shapes decimated to this
           many vertices (remesh style decimated, shapes with fewer kept as they are; a step's cost grows
