@@ -55,3 +55,19 @@ def test_a_basis_larger_than_stored_names_both_keys():
                     diffusion=RunSpec.from_config(config["model"], {"name": "d", "k_eig": 80}))
     with pytest.raises(ConfigError, match=r"studies\.k_values = 150"):
         basis_sizes(config, RunSpec.from_config(config["model"], {"name": "cpu", "k_eig": 30}), 120, studies=True)
+
+
+def test_only_the_diffusion_study_variants_may_train_on_decimated_copies():
+    from pathlib import Path
+
+    import pytest
+    import yaml
+
+    from surfmnet.errors import ConfigError
+    from surfmnet.workflow.settings import check_config
+
+    config = yaml.safe_load((Path(__file__).parents[1] / "config" / "config.yaml").read_text())
+    check_config(config)  # the shipped config: its diffusion arms set train_vertices
+    config["studies"]["schedule"]["variants"]["as_preset"]["train_vertices"] = 2500
+    with pytest.raises(ConfigError, match=r"studies\.schedule\.variants\.as_preset\.train_vertices: only the diffusion"):
+        check_config(config)

@@ -32,7 +32,8 @@ def small_config(**overrides) -> dict:
                                      "fmap_basic", "fmap_ours_opt_all", "diffusion_sub_icp"]
     config["presets"]["smoke_diffusion"] = {"batch_size": 1, "n_steps": 20, "lr": 1e-3, "n_samples": 0,
                                             "checkpoint_every": 10}
-    config["diffusion"] = {**config["diffusion"], "preset": "smoke_diffusion",
+    # the small shapes have fewer vertices than the default train_vertices: no decimated copies to plan
+    config["diffusion"] = {**config["diffusion"], "preset": "smoke_diffusion", "train_vertices": None,
                            "model": {**config["diffusion"]["model"], "width": 32, "out_dim": 32, "n_blocks": 2,
                                      "diffusion_k": 40, "k_eig": 20}}
     config["evaluate"]["fmap_basic_iters"] = 10
@@ -670,13 +671,19 @@ def test_diffusion_train_vertices_trains_and_monitors_on_decimated_copies_and_ev
     assert not [f for f in inputs["evaluate"] if "decimated" in f]
     assert "shape_005" not in " ".join(f for f in out.splitlines() if "decimated300" in f)  # no test shape
     assert "results/mesh/synthetic.decimated300/shape_000.h5" in out  # each copy is preprocessed as a shape
-    # a diffusion study variant sets its own
-    config["studies"]["diffusion"]["variants"] = {"coarse": {"train_vertices": 200}}
+    # a diffusion study variant sets its own, or null (the shapes as they are), or inherits the section's
+    config["studies"]["diffusion"]["variants"] = {"coarse": {"train_vertices": 200},
+                                                  "full": {"train_vertices": None}, "plain": {}}
     (project / "config" / "config.yaml").write_text(yaml.safe_dump(config))
     out = snakemake(project, "-n", "results/studies/synthetic/diffusion/coarse/curve.json").stdout
     trained = planned_inputs(out)["train_variant"]
     assert "results/cache/synthetic.decimated200/shape_000.h5" in trained
     assert not [f for f in trained if "/synthetic/" in f or "decimated300" in f]
+    out = snakemake(project, "-n", "results/studies/synthetic/diffusion/full/curve.json").stdout
+    trained = planned_inputs(out)["train_variant"]
+    assert "results/cache/synthetic/shape_000.h5" in trained and not [f for f in trained if "decimated" in f]
+    out = snakemake(project, "-n", "results/studies/synthetic/diffusion/plain/curve.json").stdout
+    assert "results/cache/synthetic.decimated300/shape_000.h5" in planned_inputs(out)["train_variant"]
 
 
 def test_protocol_and_remeshing_studies_plan(tmp_path):

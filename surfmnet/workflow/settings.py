@@ -109,3 +109,10 @@ def check_config(config: Mapping[str, Any]) -> None:
     for i, name in enumerate(config["studies"]["remeshing"]["datasets"]):
         if name not in config.get("datasets", {}):
             raise ConfigError(f"studies.remeshing.datasets[{i}]: {name!r} is not a dataset of `datasets`")
+    for study, section in config["studies"].items():
+        if study == "diffusion" or not isinstance(section, Mapping):
+            continue
+        for variant, fields in (section.get("variants") or {}).items():
+            if "train_vertices" in fields:
+                raise ConfigError(f"studies.{study}.variants.{variant}.train_vertices: only the diffusion "
+                                  f"study's variants train on decimated copies (diffusion.train_vertices)")

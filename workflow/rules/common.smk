@@ -199,20 +199,23 @@ def operator_input(wildcards):
     return operator_files(wildcards.dataset, dataset_of(wildcards).test)
 
 
-def run_spec(wildcards, chosen=None, overrides=None, diffusion=False, seed=None, **vertices):
+SECTION = object()  # run_spec's train_vertices: the section's (a variant may set null, the shapes as they are)
+
+
+def run_spec(wildcards, chosen=None, overrides=None, diffusion=False, seed=None, train_vertices=SECTION):
     """The run record (surfmnet.specs.RunSpec) of a training of the wildcards' dataset: the `model` section
     (diffusion: with `diffusion.model` over it), the preset `chosen` (default: the dataset's; diffusion:
     `diffusion.preset`) over that, a study variant's `overrides` last; seeded by ``seed``, else the `seed`
-    wildcard (studies: the first of `train.seeds`); ``vertices``: a variant's own `train_vertices`
-    (diffusion: default `diffusion.train_vertices`)."""
+    wildcard (studies: the first of `train.seeds`); trained on copies decimated to ``train_vertices``
+    (default: `diffusion.train_vertices` for diffusion, none otherwise)."""
     if diffusion:
         model, descriptor = diffusion_fields(config), config["diffusion"]["descriptor"]
         chosen = chosen or diffusion_preset()
-        train_vertices = vertices.get("train_vertices", config["diffusion"]["train_vertices"])
+        default_vertices = config["diffusion"]["train_vertices"]
     else:
         model, descriptor = config["model"], config["train"]["descriptor"]
         chosen = chosen or preset(wildcards)
-        train_vertices = vertices.get("train_vertices")
+        default_vertices = None
     return RunSpec.from_config(
         model,
         chosen,
@@ -220,7 +223,7 @@ def run_spec(wildcards, chosen=None, overrides=None, diffusion=False, seed=None,
         seed=int(getattr(wildcards, "seed", STUDY_SEED)) if seed is None else seed,
         descriptor=descriptor,
         device=config["train"]["device"],
-        train_vertices=train_vertices,
+        train_vertices=default_vertices if train_vertices is SECTION else train_vertices,
     )
 
 
@@ -241,13 +244,24 @@ def variant_run(wildcards):
         overrides,
         diffusion=wildcards.study == "diffusion",
         seed=overrides.pop("seed", None),
-        **({"train_vertices": overrides.pop("train_vertices")} if "train_vertices" in overrides else {}),
+        train_vertices=overrides.pop("train_vertices", SECTION),
     )
 
 
-def variant_source(wildcards):
-    """The dataset a study variant trains on (training_source of its run)."""
-    return training_source(wildcards, variant_run(wildcards))
+def variant_caches(wildcards):
+    """Caches of the shapes a study variant trains on: the train split of its run's training_source."""
+    source = training_source(wildcards, variant_run(wildcards))
+    return cache_files(source.name, source.train)
+
+
+def variant_training_operators(wildcards):
+    """DiffusionNet operator files of the shapes a study variant trains on (as variant_caches); none when
+    its backbone is not diffusion."""
+    run = variant_run(wildcards)
+    if run.get("backbone") != "diffusion":
+        return []
+    source = training_source(wildcards, run)
+    return operator_files(source.name, source.train)
 
 
 def variant_operators(wildcards, dataset, shapes):

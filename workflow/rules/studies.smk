@@ -13,8 +13,8 @@
 
 use rule train as train_variant with:
     input:
-        caches=lambda w: cache_files(variant_source(w).name, variant_source(w).train),
-        operators=lambda w: variant_operators(w, variant_source(w).name, variant_source(w).train),
+        caches=variant_caches,
+        operators=variant_training_operators,
         monitor=lambda w: monitor_caches(w, variant_run(w)),
         monitor_operators=lambda w: monitor_operators(w, variant_run(w)),
     output:
