@@ -222,6 +222,10 @@ studies:
       half_lr_900: &diffusion_half_lr_900 {<<: *diffusion_preset_900, lr: 5.0e-4}
       half_lr_900_seed1: {<<: *diffusion_half_lr_900, seed: 1}
       half_lr_900_seed2: {<<: *diffusion_half_lr_900, seed: 2}
+      # half_lr_900 at twice the steps (on faust_remeshed_coarse: about one 5k preset_900's time)
+      half_lr_1800: &diffusion_half_lr_1800 {<<: *diffusion_half_lr_900, n_steps: 1800, snapshot_every: 600}
+      half_lr_1800_seed1: {<<: *diffusion_half_lr_1800, seed: 1}
+      half_lr_1800_seed2: {<<: *diffusion_half_lr_1800, seed: 2}
 
 datasets:
   synthetic:
