@@ -633,7 +633,7 @@ def test_report_of_methods_without_training_needs_only_the_test_shapes(tmp_path)
 def test_diffusion_methods_plan_operators_only_where_needed(tmp_path):
     config = small_config()
     config["evaluate"]["methods"] = ["diffusion_sub", "diffusion_all_icp", "fmap_basic"]
-    config["diffusion"] = {"descriptor": "wks", "preset": "smoke",
+    config["diffusion"] = {"descriptor": "wks", "preset": "smoke", "train_vertices": None,
                            "model": {"backbone": "diffusion", "n_blocks": 2, "diffusion_k": 40, "k_eig": 20}}
     config["presets"]["smoke"]["n_samples"] = 0
     project = make_project(tmp_path, config)
