@@ -53,9 +53,9 @@ presets:
   # diffusion_cpu: the DiffusionNet methods' schedule (whole shapes, two pairs per step; step-bound; bf16
   # autocast where the hardware has it; three candidate seeds of 100 steps, the lowest unsupervised loss going on;
   # the model kept at its lowest unsupervised loss on fixed validation pairs, checked every 100 steps;
-  # at half the rate, on copies decimated to 2500 vertices (diffusion.train_vertices; R7);
+  # at half the rate, on copies decimated to 2500 vertices (diffusion.train_vertices; R7), for 1800 steps (R9);
   # all chosen by the diffusion study; docs/results.md, "The diffusion study")
-  diffusion_cpu: {batch_size: 2, n_steps: 900, lr: 5.0e-4, n_samples: 0, checkpoint_every: 100, precision: auto,
+  diffusion_cpu: {batch_size: 2, n_steps: 1800, lr: 5.0e-4, n_samples: 0, checkpoint_every: 100, precision: auto,
                   restarts: 3, restart_steps: 100, monitor_every: 100}
   # study: the cpu preset's loss and network on a short schedule, for the ablation / K / correlation studies
   study: {<<: *cpu, n_steps: 1500, checkpoint_every: 250}
