@@ -137,19 +137,6 @@ def training_source(wildcards, run=None):
     return source
 
 
-def training_caches(wildcards, setting, run=None):
-    """Caches a model of this dataset trains on: its own, or `train_from`'s (cross-dataset setting),
-    decimated where the run says so (training_source)."""
-    source = training_source(wildcards, run)
-    return cache_files(source.name, source.shapes_for(setting))
-
-
-def training_operators(wildcards, setting, run=None):
-    """DiffusionNet operator files of the shapes a model trains on (as training_caches)."""
-    source = training_source(wildcards, run)
-    return operator_files(source.name, source.shapes_for(setting))
-
-
 def monitored_shapes(wildcards, run):
     """(dataset, validation shapes) whose unsupervised loss a training run (a RunSpec) monitors (its
     `monitor_every`), from the dataset the networks train on; None when the run does not monitor, or when
@@ -168,19 +155,26 @@ def monitored_shapes(wildcards, run):
     return source.name, list(source.val)
 
 
-def monitor_caches(wildcards, run):
-    """Caches of the validation shapes a run monitors (monitored_shapes); none without monitoring."""
-    chosen = monitored_shapes(wildcards, run)
-    return cache_files(*chosen) if chosen else []
+def training_inputs(wildcards, run, setting=None):
+    """The named inputs of a training (workflow/scripts/train.py) by the run record `run`, resolved once:
+    `caches` of the shapes it trains on (of training_source: a table model's `setting`, or a study's train
+    split alone when `setting` is None), `monitor` caches of the
+    validation shapes it watches (monitored_shapes), and the DiffusionNet operator files of both when the
+    run's backbone is diffusion (`operators`, `monitor_operators`; none otherwise)."""
+    source = training_source(wildcards, run)
+    shapes = source.train if setting is None else source.shapes_for(setting)
+    watched = monitored_shapes(wildcards, run)
+    return {
+        "caches": cache_files(source.name, shapes),
+        "operators": backbone_operators(run, source.name, shapes),
+        "monitor": cache_files(*watched) if watched else [],
+        "monitor_operators": backbone_operators(run, *watched) if watched else [],
+    }
 
 
-def monitor_operators(wildcards, run):
-    """DiffusionNet operator files of the validation shapes a run monitors; none without monitoring or
-    when the run's backbone is not diffusion."""
-    if run.get("backbone") != "diffusion":
-        return []
-    chosen = monitored_shapes(wildcards, run)
-    return operator_files(*chosen) if chosen else []
+def backbone_operators(run, dataset, shapes):
+    """DiffusionNet operator files of `shapes` of `dataset` when the run's backbone is diffusion, else none."""
+    return operator_files(dataset, shapes) if run.get("backbone") == "diffusion" else []
 
 
 def operator_files(dataset, shapes):
@@ -248,35 +242,10 @@ def variant_run(wildcards):
     )
 
 
-def variant_caches(wildcards):
-    """Caches of the shapes a study variant trains on: the train split of its run's training_source."""
-    source = training_source(wildcards, variant_run(wildcards))
-    return cache_files(source.name, source.train)
-
-
-def variant_training_operators(wildcards):
-    """DiffusionNet operator files of the shapes a study variant trains on (as variant_caches); none when
-    its backbone is not diffusion."""
-    run = variant_run(wildcards)
-    if run.get("backbone") != "diffusion":
-        return []
-    source = training_source(wildcards, run)
-    return operator_files(source.name, source.train)
-
-
 def variant_operators(wildcards, dataset, shapes):
     """DiffusionNet operator files of `shapes` of `dataset` when the study variant's backbone is diffusion,
     else none."""
-    if variant_run(wildcards).get("backbone") != "diffusion":
-        return []
-    return operator_files(dataset, shapes)
-
-
-def surfmnet_operators(wildcards):
-    """Operator files `train` needs: its training shapes' when the run's backbone is diffusion, else none."""
-    if run_spec(wildcards).get("backbone") != "diffusion":
-        return []
-    return training_operators(wildcards, wildcards.setting, run_spec(wildcards))
+    return backbone_operators(variant_run(wildcards), dataset, shapes)
 
 
 def cache_files(dataset, shapes):

@@ -13,10 +13,7 @@
 
 use rule train as train_variant with:
     input:
-        caches=variant_caches,
-        operators=variant_training_operators,
-        monitor=lambda w: monitor_caches(w, variant_run(w)),
-        monitor_operators=lambda w: monitor_operators(w, variant_run(w)),
+        unpack(lambda w: training_inputs(w, variant_run(w))),
     output:
         model="results/studies/{dataset}/{study}/{variant}/model.pt",
         log_csv="results/studies/{dataset}/{study}/{variant}/train.csv",

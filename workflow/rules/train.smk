@@ -7,10 +7,7 @@
 
 rule train:
     input:
-        caches=lambda w: training_caches(w, w.setting),
-        operators=surfmnet_operators,
-        monitor=lambda w: monitor_caches(w, run_spec(w)),
-        monitor_operators=lambda w: monitor_operators(w, run_spec(w)),
+        unpack(lambda w: training_inputs(w, run_spec(w), w.setting)),
     output:
         model="results/models/{dataset}/seed{seed}/surfmnet_{setting}.pt",
         log_csv="results/models/{dataset}/seed{seed}/surfmnet_{setting}.csv",
@@ -35,10 +32,7 @@ rule train:
 
 use rule train as train_diffusion with:
     input:
-        caches=lambda w: training_caches(w, w.setting, diffusion_run(w)),
-        operators=lambda w: training_operators(w, w.setting, diffusion_run(w)),
-        monitor=lambda w: monitor_caches(w, diffusion_run(w)),
-        monitor_operators=lambda w: monitor_operators(w, diffusion_run(w)),
+        unpack(lambda w: training_inputs(w, diffusion_run(w), w.setting)),
     output:
         model="results/models/{dataset}/seed{seed}/diffusion_{setting}.pt",
         log_csv="results/models/{dataset}/seed{seed}/diffusion_{setting}.csv",
