@@ -158,9 +158,9 @@ def monitored_shapes(wildcards, run):
 def training_inputs(wildcards, run, setting=None):
     """The named inputs of a training (workflow/scripts/train.py) by the run record `run`, resolved once:
     `caches` of the shapes it trains on (of training_source: a table model's `setting`, or a study's train
-    split alone when `setting` is None), `monitor` caches of the
-    validation shapes it watches (monitored_shapes), and the DiffusionNet operator files of both when the
-    run's backbone is diffusion (`operators`, `monitor_operators`; none otherwise)."""
+    split alone when `setting` is None), `monitor` caches of the validation shapes it watches
+    (monitored_shapes), and the DiffusionNet operator files of both when the run's backbone is diffusion
+    (`operators`, `monitor_operators`; none otherwise)."""
     source = training_source(wildcards, run)
     shapes = source.train if setting is None else source.shapes_for(setting)
     watched = monitored_shapes(wildcards, run)
