@@ -242,12 +242,6 @@ def variant_run(wildcards):
     )
 
 
-def variant_operators(wildcards, dataset, shapes):
-    """DiffusionNet operator files of `shapes` of `dataset` when the study variant's backbone is diffusion,
-    else none."""
-    return backbone_operators(variant_run(wildcards), dataset, shapes)
-
-
 def cache_files(dataset, shapes):
     return [f"results/cache/{HOMES[dataset]}/{s}.h5" for s in shapes]
 

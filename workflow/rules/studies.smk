@@ -59,7 +59,7 @@ rule evaluate_snapshots:
         snapshots="results/studies/{dataset}/{study}/{variant}/snapshots",
         caches=lambda w: cache_files(w.dataset, study_shapes(dataset_of(w))),
         geodesics=lambda w: geodesic_files(w.dataset, study_evaluated(dataset_of(w))),
-        operators=lambda w: variant_operators(w, w.dataset, study_shapes(dataset_of(w))),
+        operators=lambda w: backbone_operators(variant_run(w), w.dataset, study_shapes(dataset_of(w))),
     output:
         curve="results/studies/{dataset}/{study}/{variant}/curve.json",
         evals=directory("results/studies/{dataset}/{study}/{variant}/snapshot_evals"),
