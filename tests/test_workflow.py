@@ -388,6 +388,11 @@ def test_studies_select_on_validation_pairs_and_never_read_a_test_shape(tmp_path
     assert not [f for f in inputs["train_variant"] if "shape_003" in f or "shape_004" in f]
     final = planned_inputs(snakemake(project, "-n", "results/models/synthetic/seed0/surfmnet_sub.pt").stdout)
     assert sum("cache/synthetic/shape_00" in f for f in final["train"]) == 5
+    # the supervised baseline's table model too: the published train split, with its ground truth
+    fmnet = planned_inputs(snakemake(project, "-n", "results/models/synthetic/seed0/fmnet.pt").stdout)["train_fmnet"]
+    for part in ("cache", "geodesics"):
+        assert sorted(f for f in fmnet if f"{part}/synthetic/" in f) == \
+            [f"results/{part}/synthetic/shape_{i:03d}.h5" for i in range(5)], part
 
 
 def test_a_monitoring_preset_reads_the_validation_caches_and_others_do_not(tmp_path):

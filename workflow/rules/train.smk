@@ -48,10 +48,11 @@ use rule train as train_diffusion with:
 
 rule train_fmnet:
     """Supervised FMNet baseline (Litany et al. 2017): soft-error loss against ground truth and
-    geodesics of the train split. Needs geodesic matrices of every training shape."""
+    geodesics of the `sub` shapes (train + val, the published train split, as the `sub` networks).
+    Needs geodesic matrices of every training shape."""
     input:
-        caches=lambda w: cache_files(w.dataset, dataset_of(w).train),
-        geodesics=lambda w: geodesic_files(w.dataset, dataset_of(w).train),
+        caches=lambda w: cache_files(w.dataset, dataset_of(w).shapes_for("sub")),
+        geodesics=lambda w: geodesic_files(w.dataset, dataset_of(w).shapes_for("sub")),
     output:
         model="results/models/{dataset}/seed{seed}/fmnet.pt",
         log_csv="results/models/{dataset}/seed{seed}/fmnet.csv",
