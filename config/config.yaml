@@ -226,6 +226,13 @@ studies:
       half_lr_1800: &diffusion_half_lr_1800 {<<: *diffusion_half_lr_900, n_steps: 1800, snapshot_every: 600}
       half_lr_1800_seed1: {<<: *diffusion_half_lr_1800, seed: 1}
       half_lr_1800_seed2: {<<: *diffusion_half_lr_1800, seed: 2}
+      # the default (1800 steps) run on to 3600, its fields of 2026-12-24 pinned; a snapshot every 300 steps, so that
+      # the default's own model (its lowest monitored loss up to step 1800) is among them (SCAPE_r: R10)
+      steps_3600: &diffusion_steps_3600 {fmap_mask: resolvent, coupling_samples: 1000, restarts: 3, restart_steps: 100,
+                                         batch_size: 2, n_steps: 3600, monitor_every: 100, snapshot_every: 300,
+                                         lr: 5.0e-4, train_vertices: 2500}
+      steps_3600_seed1: {<<: *diffusion_steps_3600, seed: 1}
+      steps_3600_seed2: {<<: *diffusion_steps_3600, seed: 2}
 
 datasets:
   synthetic:
