@@ -413,6 +413,25 @@ def test_a_monitoring_preset_reads_the_validation_caches_and_others_do_not(tmp_p
     assert sorted(planned_inputs(snakemake(project, "-n", target).stdout)["train"]) == sorted(plain)
 
 
+def test_a_datasets_diffusion_preset_replaces_the_global_one_for_its_diffusion_networks_only(tmp_path):
+    """`datasets.<d>.diffusion_preset` schedules that dataset's DiffusionNet trainings: here a preset whose K
+    (60) exceeds the 40 stored eigenpairs, so planning them fails naming it; another dataset keeps
+    `diffusion.preset`, and the dataset's SURFMNet networks keep its `preset`."""
+    config = small_config()
+    config["datasets"]["twin"] = {**config["datasets"]["synthetic"], "path": "data/synthetic"}
+    config["presets"]["smoke_diffusion_k60"] = {**config["presets"]["smoke_diffusion"], "k_eig": 60}
+    config["datasets"]["synthetic"]["diffusion_preset"] = "smoke_diffusion_k60"
+    project = make_project(tmp_path, config)
+    proc = snakemake(project, "-n", "results/models/synthetic/seed0/diffusion_sub.pt", check=False)
+    assert proc.returncode != 0 and "smoke_diffusion_k60" in proc.stdout + proc.stderr
+    for target in ("results/models/synthetic/seed0/surfmnet_sub.pt", "results/models/twin/seed0/diffusion_sub.pt"):
+        assert snakemake(project, "-n", target, check=False).returncode == 0, target
+    config["datasets"]["synthetic"]["diffusion_preset"] = "nope"
+    (project / "config" / "config.yaml").write_text(yaml.safe_dump(config))
+    proc = snakemake(project, "-n", check=False)
+    assert proc.returncode != 0 and "datasets.synthetic.diffusion_preset" in proc.stdout + proc.stderr
+
+
 def test_studies_without_a_validation_split_name_the_key(tmp_path):
     project = make_project(tmp_path)  # small_config: train and test only
     proc = snakemake(project, "-n", "results/studies/synthetic/ablation.md", check=False)

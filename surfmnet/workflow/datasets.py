@@ -51,6 +51,7 @@ class Dataset:
     remesh_style : how to remesh (``surfmnet.geometry.remesh.REMESH_STYLES``); None: not remeshed, or
         ``remesh()``'s own default where the entry was not filled in by the schema
     preset : training preset for this dataset (overrides ``train.preset``)
+    diffusion_preset : the DiffusionNet methods' preset for this dataset (overrides ``diffusion.preset``)
     """
 
     name: str
@@ -65,6 +66,7 @@ class Dataset:
     preprocess: dict[str, Any] = field(default_factory=dict)
     train_from: str | None = None
     preset: str | None = None
+    diffusion_preset: str | None = None
     models_from: str | None = None
     remesh_style: str | None = None
     val: list[str] = field(default_factory=list)
@@ -184,6 +186,7 @@ def resolve_dataset(name: str, entry: Mapping[str, Any] | None, data_dir: str | 
         preprocess=merge(preprocess or {}, entry.get("preprocess", {})),
         train_from=entry.get("train_from"),
         preset=entry.get("preset"),
+        diffusion_preset=entry.get("diffusion_preset"),
         models_from=entry.get("models_from"),
         remesh_style=remesh.get("style"),
     )

@@ -73,7 +73,8 @@ def basis_sizes(config: Mapping[str, Any], run: RunSpec, stored: int, dataset: s
     if diffusion is not None:
         sizes["diffusion_fmap"] = diffusion.k
         sizes["diffusion"] = int(diffusion.fields["diffusion_k"])
-        checks += [("diffusion_fmap", "diffusion.model.k_eig"), ("diffusion", "diffusion.model.diffusion_k")]
+        checks += [("diffusion_fmap", f"the DiffusionNet methods' K (k_eig of preset {diffusion.preset!r}, else of "
+                                      "`diffusion.model`)"), ("diffusion", "diffusion.model.diffusion_k")]
     if studies:
         sizes["studies"] = max(config["studies"]["k_values"], default=sizes["model"])
         checks.append(("studies", "studies.k_values"))
@@ -100,8 +101,9 @@ def check_config(config: Mapping[str, Any]) -> None:
     if config["studies"].get("preset"):
         named_preset(config, config["studies"]["preset"], "studies.preset")
     for name, entry in config.get("datasets", {}).items():
-        if entry.get("preset"):
-            named_preset(config, entry["preset"], f"datasets.{name}.preset")
+        for key in ("preset", "diffusion_preset"):
+            if entry.get(key):
+                named_preset(config, entry[key], f"datasets.{name}.{key}")
     check_methods(config["evaluate"]["methods"], "evaluate.methods")
     check_methods(config["studies"]["texture"]["methods"], "studies.texture.methods")
     check_methods(config["studies"]["protocols"]["methods"], "studies.protocols.methods")

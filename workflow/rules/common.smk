@@ -198,13 +198,13 @@ SECTION = object()  # run_spec's train_vertices: the section's (a variant may se
 
 def run_spec(wildcards, chosen=None, overrides=None, diffusion=False, seed=None, train_vertices=SECTION):
     """The run record (surfmnet.specs.RunSpec) of a training of the wildcards' dataset: the `model` section
-    (diffusion: with `diffusion.model` over it), the preset `chosen` (default: the dataset's; diffusion:
-    `diffusion.preset`) over that, a study variant's `overrides` last; seeded by ``seed``, else the `seed`
-    wildcard (studies: the first of `train.seeds`); trained on copies decimated to ``train_vertices``
-    (default: `diffusion.train_vertices` for diffusion, none otherwise)."""
+    (diffusion: with `diffusion.model` over it), the preset `chosen` (default: the dataset's `preset`;
+    diffusion: its `diffusion_preset`, else `diffusion.preset`) over that, a study variant's `overrides` last;
+    seeded by ``seed``, else the `seed` wildcard (studies: the first of `train.seeds`); trained on copies
+    decimated to ``train_vertices`` (default: `diffusion.train_vertices` for diffusion, none otherwise)."""
     if diffusion:
         model, descriptor = diffusion_fields(config), config["diffusion"]["descriptor"]
-        chosen = chosen or diffusion_preset()
+        chosen = chosen or diffusion_preset(wildcards)
         default_vertices = config["diffusion"]["train_vertices"]
     else:
         model, descriptor = config["model"], config["train"]["descriptor"]
@@ -353,18 +353,22 @@ def evaluate_params(seed=None):
     )
 
 
-def diffusion_preset():
-    """The DiffusionNet methods' preset (`diffusion.preset`)."""
+def diffusion_preset(wildcards):
+    """The DiffusionNet methods' preset of the wildcards' dataset (its own `diffusion_preset`, else
+    `diffusion.preset`)."""
+    ds = dataset_of(wildcards)
+    if ds.diffusion_preset:
+        return named_preset(config, ds.diffusion_preset, f"datasets.{ds.name}.diffusion_preset")
     return named_preset(config, config["diffusion"]["preset"], "diffusion.preset")
 
 
 def study_preset(wildcards, study=None):
     """The preset variants of `study` (default: the `study` wildcard) train with: `studies.preset` (the
-    training and schedule studies: their own `preset`; the diffusion study: `diffusion.preset`), else the
-    dataset's own."""
+    training and schedule studies: their own `preset`; the diffusion study: the dataset's DiffusionNet
+    preset), else the dataset's own."""
     study = study or getattr(wildcards, "study", None)
     if study == "diffusion":
-        return diffusion_preset()
+        return diffusion_preset(wildcards)
     if study in ("training", "schedule"):
         name, key = config["studies"][study]["preset"], f"studies.{study}.preset"
     else:

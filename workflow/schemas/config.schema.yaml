@@ -559,6 +559,9 @@ properties:
         preset:
           description: training preset for this dataset (overrides train.preset)
           type: string
+        diffusion_preset:
+          description: the DiffusionNet methods' preset for this dataset (overrides diffusion.preset)
+          type: string
         train_from:
           description: cross-dataset setting - train this dataset's networks on another dataset's shapes
           $ref: "#/$defs/name"
