@@ -172,6 +172,13 @@ def training_inputs(wildcards, run, setting=None):
     }
 
 
+def fmnet_inputs(wildcards):
+    """The named inputs of FMNet's training (workflow/scripts/train_fmnet.py), resolved once: `caches` and
+    `geodesics` of the wildcards' dataset's `sub` shapes (train + val)."""
+    shapes = dataset_of(wildcards).shapes_for("sub")
+    return {"caches": cache_files(wildcards.dataset, shapes), "geodesics": geodesic_files(wildcards.dataset, shapes)}
+
+
 def backbone_operators(run, dataset, shapes):
     """DiffusionNet operator files of `shapes` of `dataset` when the run's backbone is diffusion, else none."""
     return operator_files(dataset, shapes) if run.get("backbone") == "diffusion" else []

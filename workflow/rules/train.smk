@@ -51,8 +51,7 @@ rule train_fmnet:
     geodesics of the `sub` shapes (train + val, the published train split, as the `sub` networks).
     Needs geodesic matrices of every training shape."""
     input:
-        caches=lambda w: cache_files(w.dataset, dataset_of(w).shapes_for("sub")),
-        geodesics=lambda w: geodesic_files(w.dataset, dataset_of(w).shapes_for("sub")),
+        unpack(fmnet_inputs),
     output:
         model="results/models/{dataset}/seed{seed}/fmnet.pt",
         log_csv="results/models/{dataset}/seed{seed}/fmnet.csv",
