@@ -308,10 +308,15 @@ def eval_dirs(dataset, methods, root="results/eval"):
 
 def preset(wildcards):
     """The training preset of the wildcards' dataset (its own `preset`, else `train.preset`)."""
+    return dataset_preset(wildcards, "preset", "train")
+
+
+def dataset_preset(wildcards, key, section):
+    """The preset the wildcards' dataset names under `key`, else the `preset` of config section `section`."""
     ds = dataset_of(wildcards)
-    if ds.preset:
-        return named_preset(config, ds.preset, f"datasets.{ds.name}.preset")
-    return named_preset(config, config["train"]["preset"], "train.preset")
+    if getattr(ds, key):
+        return named_preset(config, getattr(ds, key), f"datasets.{ds.name}.{key}")
+    return named_preset(config, config[section]["preset"], f"{section}.preset")
 
 
 def fmnet_preset(wildcards):
@@ -363,10 +368,7 @@ def evaluate_params(seed=None):
 def diffusion_preset(wildcards):
     """The DiffusionNet methods' preset of the wildcards' dataset (its own `diffusion_preset`, else
     `diffusion.preset`)."""
-    ds = dataset_of(wildcards)
-    if ds.diffusion_preset:
-        return named_preset(config, ds.diffusion_preset, f"datasets.{ds.name}.diffusion_preset")
-    return named_preset(config, config["diffusion"]["preset"], "diffusion.preset")
+    return dataset_preset(wildcards, "diffusion_preset", "diffusion")
 
 
 def study_preset(wildcards, study=None):
