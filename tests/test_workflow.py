@@ -432,6 +432,24 @@ def test_a_datasets_diffusion_preset_replaces_the_global_one_for_its_diffusion_n
     assert proc.returncode != 0 and "datasets.synthetic.diffusion_preset" in proc.stdout + proc.stderr
 
 
+def test_a_models_from_dataset_takes_the_presets_of_the_dataset_that_trained_its_networks(tmp_path):
+    """A `models_from` dataset resolves `preset` from the dataset whose networks it evaluates, not from its own
+    entry: `fmap_basic` (no network; K = the preset's when `evaluate.fmap_k` is unset) on it plans with the
+    source's K, so a source preset whose K (60) exceeds the 40 stored eigenpairs fails naming that preset."""
+    config = small_config()
+    twin = {k: v for k, v in config["datasets"]["synthetic"].items() if k != "preset"}
+    config["datasets"]["twin"] = {**twin, "path": "data/synthetic", "models_from": "synthetic", "split": {"test": [3, 5]}}
+    config["presets"]["smoke_k60"] = {**config["presets"]["smoke"], "k_eig": 60}
+    config["presets"]["smoke_k20"] = {**config["presets"]["smoke"], "k_eig": 20}
+    for source_preset, plans in (("smoke_k20", True), ("smoke_k60", False)):
+        config["datasets"]["synthetic"]["preset"] = source_preset
+        project = make_project(tmp_path / source_preset, config)
+        proc = snakemake(project, "-n", "results/eval/twin/seed0/fmap_basic", check=False)
+        assert (proc.returncode == 0) == plans, proc.stdout + proc.stderr
+        if not plans:
+            assert "smoke_k60" in proc.stdout + proc.stderr
+
+
 def test_studies_without_a_validation_split_name_the_key(tmp_path):
     project = make_project(tmp_path)  # small_config: train and test only
     proc = snakemake(project, "-n", "results/studies/synthetic/ablation.md", check=False)

@@ -312,8 +312,9 @@ def preset(wildcards):
 
 
 def dataset_preset(wildcards, key, section):
-    """The preset the wildcards' dataset names under `key`, else the `preset` of config section `section`."""
-    ds = dataset_of(wildcards)
+    """The preset the dataset that trains the wildcards' networks (its own, or `models_from`'s) names under
+    `key`, else the `preset` of config section `section`."""
+    ds = DATASETS[models_dataset(dataset_of(wildcards))]
     if getattr(ds, key):
         return named_preset(config, getattr(ds, key), f"datasets.{ds.name}.{key}")
     return named_preset(config, config[section]["preset"], f"{section}.preset")
