@@ -50,6 +50,11 @@ def test_models_from_and_remesh_style_and_ordered_pairs(tmp_path):
     config["datasets"]["blobs_graded"]["models_from"] = "nowhere"
     with pytest.raises(ValueError, match="models_from 'nowhere'"):
         resolve_datasets(config, root=tmp_path)
+    config["datasets"]["blobs_graded"]["models_from"] = "blobs"
+    for key in ("preset", "diffusion_preset"):  # ignored on a models_from dataset: refused, not dropped
+        with pytest.raises(ValueError, match=f"'blobs_graded': {key} 'cpu' would not be used"):
+            resolve_datasets({**config, "datasets": {**config["datasets"], "blobs_graded": {
+                **config["datasets"]["blobs_graded"], key: "cpu"}}}, root=tmp_path)
 
 
 def test_validation_split_is_held_out_from_selection_and_joins_the_final_sub_training(tmp_path):

@@ -254,4 +254,9 @@ def resolve_datasets(config: Mapping[str, Any], root: str | Path = ".") -> dict[
             raise ValueError(f"dataset {ds.name!r}: models_from {ds.models_from!r} is not a known dataset")
         if ds.models_from is not None and ds.train_from is not None:
             raise ValueError(f"dataset {ds.name!r}: set train_from or models_from, not both")
+        for key in ("preset", "diffusion_preset"):
+            if ds.models_from is not None and getattr(ds, key):
+                raise ValueError(f"dataset {ds.name!r}: {key} {getattr(ds, key)!r} would not be used: a models_from "
+                                 f"dataset evaluates {ds.models_from!r}'s networks, trained under that dataset's "
+                                 f"{key}; remove it")
     return datasets
