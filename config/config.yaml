@@ -55,8 +55,11 @@ presets:
   # the model kept at its lowest unsupervised loss on fixed validation pairs, checked every 100 steps;
   # at half the rate, on copies decimated to 2500 vertices (diffusion.train_vertices; R7), for 1800 steps (R9);
   # all chosen by the diffusion study; docs/results.md, "The diffusion study")
-  diffusion_cpu: {batch_size: 2, n_steps: 1800, lr: 5.0e-4, n_samples: 0, checkpoint_every: 100, precision: auto,
-                  restarts: 3, restart_steps: 100, monitor_every: 100}
+  diffusion_cpu: &diffusion_cpu {batch_size: 2, n_steps: 1800, lr: 5.0e-4, n_samples: 0, checkpoint_every: 100,
+                                 precision: auto, restarts: 3, restart_steps: 100, monitor_every: 100}
+  # diffusion_fast: diffusion_cpu stopped at step 600, for a training of about 10 minutes on two threads
+  # (R11 in docs/results.md, "A ten-minute DiffusionNet")
+  diffusion_fast: {<<: *diffusion_cpu, n_steps: 600}
   # study: the cpu preset's loss and network on a short schedule, for the ablation / K / correlation studies
   study: {<<: *cpu, n_steps: 1500, checkpoint_every: 250}
   quick: {batch_size: 4, n_steps: 250, lr: 1.0e-3, n_samples: 600, k_eig: 30, checkpoint_every: 50}
