@@ -307,7 +307,7 @@ def eval_dirs(dataset, methods, root="results/eval"):
 
 
 def preset(wildcards):
-    """The training preset of the wildcards' dataset (its own `preset`, else `train.preset`)."""
+    """The training preset of the wildcards' networks (their dataset's `preset`, else `train.preset`)."""
     return dataset_preset(wildcards, "preset", "train")
 
 
@@ -367,7 +367,7 @@ def evaluate_params(seed=None):
 
 
 def diffusion_preset(wildcards):
-    """The DiffusionNet methods' preset of the wildcards' dataset (its own `diffusion_preset`, else
+    """The DiffusionNet methods' preset of the wildcards' networks (their dataset's `diffusion_preset`, else
     `diffusion.preset`)."""
     return dataset_preset(wildcards, "diffusion_preset", "diffusion")
 
