@@ -18,6 +18,7 @@ from surfmnet.networks.diffusionnet import (
     ShapeOperators,
     SpatialGradientFeatures,
     heat_diffusion,
+    sparse_product,
     sparse_tensor,
 )
 
@@ -97,6 +98,44 @@ def test_learned_diffusion_gradcheck(creature):
     with torch.no_grad():
         diffusion.time.copy_(times)
     assert torch.allclose(diffusion(x, ops), heat_diffusion(x, times, ops))
+
+
+def test_sparse_product_is_torch_sparse_mm_with_its_gradient(creature):
+    verts, faces, _ = creature
+    _, ops = _operators(verts, faces, k=12)
+    x = torch.randn(len(verts), 3, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda inp: sparse_product(ops.grad_x, ops.grad_x_t, inp), (x,), eps=1e-6,
+                                    atol=1e-6)
+    # float32, as in training: the same values and input gradient, to the bit
+    grad_x = sparse_tensor(gradient_operators(verts, faces)[0])
+    grad_x_t = ShapeOperators(*(t.float() for t in (ops.mass, ops.evals, ops.evecs)), grad_x, grad_x).grad_x_t
+    x32 = torch.randn(len(verts), 5, requires_grad=True)
+    weights = torch.randn(len(verts), 5)
+    results = []
+    for product in (lambda inp: torch.sparse.mm(grad_x, inp), lambda inp: sparse_product(grad_x, grad_x_t, inp)):
+        x32.grad = None
+        y = product(x32)
+        (y * weights).sum().backward()
+        results.append((y.detach(), x32.grad.clone()))
+    assert torch.equal(results[0][0], results[1][0]) and torch.equal(results[0][1], results[1][1])
+    # the gradient is the transpose's product; the operator itself would give another (the check can fail)
+    assert torch.allclose(torch.sparse.mm(grad_x_t, weights), results[1][1])
+    assert not torch.allclose(torch.sparse.mm(grad_x, weights), results[1][1])
+
+
+def test_network_gradients_are_those_of_torch_sparse_mm(creature, monkeypatch):
+    verts, faces, _ = creature
+    x, ops = _operators(verts, faces)
+    grads = []
+    for patched in (False, True):
+        if patched:
+            import surfmnet.networks.diffusionnet as module
+
+            monkeypatch.setattr(module, "sparse_product", lambda A, A_t, inp: torch.sparse.mm(A, inp))
+        net = _net()
+        net(x, ops).square().sum().backward()
+        grads.append([p.grad.clone() for p in net.parameters()])
+    assert all(torch.equal(a, b) for a, b in zip(*grads))
 
 
 def _fresh_net(in_dim=16, seed=0):

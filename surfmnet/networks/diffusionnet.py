@@ -6,7 +6,7 @@ features in per-vertex tangent frames. Choices and derivations: ``docs/design/di
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -19,7 +19,8 @@ class ShapeOperators:
     """What DiffusionNet needs of one shape, on the training device (float32).
 
     mass (V,), evals (K,), evecs (V, K) for diffusion; grad_x, grad_y (V, V) sparse CSR, the
-    gradient's coordinates in each vertex's tangent frame.
+    gradient's coordinates in each vertex's tangent frame. Their transposes (CSR, formed once
+    here) give the backward pass of :func:`sparse_product`.
     """
 
     mass: Tensor
@@ -27,6 +28,14 @@ class ShapeOperators:
     evecs: Tensor
     grad_x: Tensor
     grad_y: Tensor
+    grad_x_t: Tensor = field(init=False, repr=False)
+    grad_y_t: Tensor = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
+            self.grad_x_t = self.grad_x.t().to_sparse_csr()
+            self.grad_y_t = self.grad_y.t().to_sparse_csr()
 
     def to(self, device: torch.device | str) -> ShapeOperators:
         return ShapeOperators(*(t.to(device) for t in (self.mass, self.evals, self.evecs, self.grad_x, self.grad_y)))
@@ -55,6 +64,29 @@ class LearnedTimeDiffusion(nn.Module):
             # of a pair, every batch item) stays valid; the clamp is a no-op after the first call
             self.time.data.clamp_(min=self.MIN_TIME)
         return heat_diffusion(x, self.time, ops)
+
+
+class _SparseProduct(torch.autograd.Function):
+    """``A @ x`` for a constant sparse ``A`` whose transpose is given: the backward is one
+    product with ``A_t``, where ``torch.sparse.mm`` transposes ``A`` into CSR on every call."""
+
+    @staticmethod
+    def forward(ctx, A: Tensor, A_t: Tensor, x: Tensor) -> Tensor:  # noqa: D102
+        ctx.A_t = A_t
+        return torch.sparse.mm(A, x)
+
+    @staticmethod
+    def backward(ctx, grad: Tensor) -> tuple[None, None, Tensor]:  # noqa: D102
+        return None, None, torch.sparse.mm(ctx.A_t, grad)
+
+
+def sparse_product(A: Tensor, A_t: Tensor, x: Tensor) -> Tensor:
+    """``A @ x`` (V, C) for a constant sparse CSR ``A`` (V, V) and its transpose ``A_t`` (CSR).
+
+    The same values and gradient with respect to ``x`` as ``torch.sparse.mm(A, x)``; no
+    gradient reaches ``A``.
+    """
+    return _SparseProduct.apply(A, A_t, x)
 
 
 def heat_diffusion(x: Tensor, times: Tensor, ops: ShapeOperators) -> Tensor:
@@ -102,8 +134,8 @@ class DiffusionBlock(nn.Module):
         # autocast (a bf16 eigenbasis would blur the diffusion; sparse products take one dtype)
         with torch.autocast(x.device.type, enabled=False):
             x_diffused = self.diffusion(x.to(ops.evecs.dtype), ops)  # (V, C)
-            g_re = torch.sparse.mm(ops.grad_x, x_diffused)  # (V, C)
-            g_im = torch.sparse.mm(ops.grad_y, x_diffused)  # (V, C)
+            g_re = sparse_product(ops.grad_x, ops.grad_x_t, x_diffused)  # (V, C)
+            g_im = sparse_product(ops.grad_y, ops.grad_y_t, x_diffused)  # (V, C)
         features = torch.cat([x, x_diffused, self.gradient_features(g_re, g_im)], dim=-1)  # (V, 3C)
         return x + self.mlp(features)
 
