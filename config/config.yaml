@@ -57,8 +57,8 @@ presets:
   # all chosen by the diffusion study; docs/results.md, "The diffusion study")
   diffusion_cpu: &diffusion_cpu {batch_size: 2, n_steps: 1800, lr: 5.0e-4, n_samples: 0, checkpoint_every: 100,
                                  precision: auto, restarts: 3, restart_steps: 100, monitor_every: 100}
-  # diffusion_fast: diffusion_cpu stopped at step 600, a third of its steps, for a short training (R11 in
-  # docs/results.md, "A ten-minute DiffusionNet")
+  # diffusion_fast: diffusion_cpu stopped at step 600, a third of its steps: the ten-minute training (R11, R12 in
+  # docs/results.md)
   diffusion_fast: {<<: *diffusion_cpu, n_steps: 600}
   # study: the cpu preset's loss and network on a short schedule, for the ablation / K / correlation studies
   study: {<<: *cpu, n_steps: 1500, checkpoint_every: 250}
