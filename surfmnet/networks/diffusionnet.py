@@ -5,6 +5,7 @@ features in per-vertex tangent frames. Choices and derivations: ``docs/design/di
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 from dataclasses import dataclass, field
 
@@ -12,6 +13,14 @@ import numpy as np
 import torch
 import torch.nn as nn
 from torch import Tensor
+
+
+@contextlib.contextmanager
+def _csr_beta_quiet():
+    """Silence torch's "Sparse CSR tensor support is in beta" warning while CSR tensors are formed."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
+        yield
 
 
 @dataclass
@@ -32,8 +41,7 @@ class ShapeOperators:
     grad_y_t: Tensor = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
+        with _csr_beta_quiet():
             self.grad_x_t = self.grad_x.t().to_sparse_csr()
             self.grad_y_t = self.grad_y.t().to_sparse_csr()
 
@@ -172,8 +180,7 @@ def sparse_tensor(matrix, device: torch.device | str = "cpu") -> Tensor:
     csr = matrix.tocsr(copy=True)
     csr.sort_indices()
     as_long = lambda a: torch.as_tensor(np.asarray(a, dtype=np.int64))  # noqa: E731
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
+    with _csr_beta_quiet():
         return torch.sparse_csr_tensor(as_long(csr.indptr), as_long(csr.indices),
                                        torch.as_tensor(csr.data, dtype=torch.float32), csr.shape, device=device,
                                        check_invariants=False)
