@@ -41,6 +41,7 @@ def _match_pair(args: argparse.Namespace) -> int:
         set_inference_precision,
         write_map,
     )
+    from surfmnet.geometry.mesh import topology_mismatch
     from surfmnet.geometry.operators import gradient_operators
     from surfmnet.methods.checkpoint import load_model
     from surfmnet.methods.devices import pick_device
@@ -64,8 +65,10 @@ def _match_pair(args: argparse.Namespace) -> int:
     # the training caches' basis size: WKS/HKS depend on it, and the diffusion backbone needs its own K
     k = max(cfg.k_eig, trained.k if "k" in pre else cfg.k_eig, cfg.diffusion_k if diffusion else 0)
     spec = dataclasses.replace(trained, k=k, laplacian=match_laplacian(args.laplacian, trained.laplacian))
+    faces = []
     for path in (args.source, args.target):
         data = preprocess_in_memory(path, spec)
+        faces.append(data["faces"])
         if descriptor == "xyz":
             data["xyz"] = centred_xyz(data["verts"], data["mass"])
         feats = data[descriptor].astype(np.float32)
@@ -79,6 +82,9 @@ def _match_pair(args: argparse.Namespace) -> int:
         s.learned = learned_descriptors(model, feats, device, ops)
         shapes.append(s)
     logger.info("preprocessed both shapes in %.2fs", time.perf_counter() - t0)
+    mismatch = topology_mismatch(str(args.source), faces[0], str(args.target), faces[1])
+    if mismatch:
+        logger.warning(mismatch)
     s1, s2 = shapes
     point_map = args.point_map or evaluation.point_map(cfg.backbone)
     with torch.no_grad():

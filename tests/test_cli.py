@@ -28,6 +28,7 @@ def test_cli_match(dataset, tmp_path):
     proc = subprocess.run([sys.executable, "-m", "surfmnet.cli", "match", str(src), str(tgt), "--model",
                            str(tmp_path / "m.pt"), "-o", str(out), "--icp", "3"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
+    assert "differ in topology" not in proc.stderr  # both are spheres
     p2p = np.loadtxt(out, dtype=np.int64)
     n_src = int(src.read_text().split("\n")[1].split()[0])
     n_tgt = int(tgt.read_text().split("\n")[1].split()[0])
@@ -101,3 +102,23 @@ def test_cli_matches_a_non_manifold_mesh_with_the_auto_laplacian(dataset, tmp_pa
     assert match_laplacian("auto", "robust") == "robust" and match_laplacian("auto", "cotan") == "auto"
     assert match_laplacian("cotan", "robust") == "cotan" and match_laplacian("robust", "cotan") == "robust"
 
+
+def test_cli_match_warns_when_the_shapes_differ_in_topology(dataset, tmp_path):
+    """A target with a hole (one face removed: a disc, not a sphere) is matched, with a warning naming both."""
+    from conftest import write_off
+
+    from surfmnet.geometry.mesh import read_mesh_arrays
+
+    root, caches, _ = dataset
+    train([caches["shape_000"], caches["shape_001"]], tmp_path / "m.pt", tmp_path / "l.csv",
+          SurfmnetConfig(**MODEL), quick_config(n_steps=3), progress=False)
+    src = root / "data" / "off" / f"{TEST[0]}.off"
+    verts, faces = read_mesh_arrays(root / "data" / "off" / f"{TEST[1]}.off")
+    tgt = write_off(tmp_path / "holed.off", verts, faces[1:])
+    out = tmp_path / "map.txt"
+    proc = subprocess.run([sys.executable, "-m", "surfmnet.cli", "match", str(src), str(tgt), "--model",
+                           str(tmp_path / "m.pt"), "-o", str(out)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert f"{src} has genus 0 and 0 boundary loops, {tgt} genus 0 and 1 boundary loops" in proc.stderr
+    p2p = np.loadtxt(out, dtype=np.int64)
+    assert len(p2p) == len(read_mesh_arrays(src)[0]) and p2p.max() < len(verts)

@@ -7,6 +7,7 @@ from conftest import write_off
 
 from surfmnet.errors import InputError
 from surfmnet.geometry.mesh import (
+    boundary_loops,
     find_mesh_files,
     genus,
     load_mesh,
@@ -15,6 +16,7 @@ from surfmnet.geometry.mesh import (
     read_vts,
     remap_corres,
     surface_area,
+    topology_mismatch,
     write_vts,
 )
 
@@ -174,5 +176,45 @@ def test_genus_of_sphere_torus_and_an_open_surface():
     assert genus(sphere.faces) == 0
     assert genus(torus.faces) == 1
     assert genus(np.random.default_rng(0).permutation(len(torus.vertices))[torus.faces]) == 1  # vertex order
-    with pytest.raises(ValueError, match="odd"):
-        genus(sphere.faces[1:])  # one face removed: a disc, Euler characteristic 1
+    assert boundary_loops(sphere.faces) == boundary_loops(torus.faces) == 0
+
+
+def _far_faces(mesh: trimesh.Trimesh, n: int) -> list[int]:
+    """n faces of ``mesh`` that share no vertex (greedy), so removing them opens n separate holes."""
+    chosen, used = [], set()
+    for i, face in enumerate(mesh.faces):
+        if not used & set(face):
+            chosen.append(i)
+            used |= set(face)
+        if len(chosen) == n:
+            return chosen
+    raise AssertionError("not enough separate faces")
+
+
+@pytest.mark.parametrize("holes", [1, 2, 3])
+def test_genus_and_boundary_loops_of_surfaces_with_holes(holes):
+    """Removing faces that share no vertex opens one boundary loop each and keeps the genus
+    (V - E + F = 2 - 2g - b): a sphere becomes a disc, an annulus, a pair of pants."""
+    for mesh, g in ((trimesh.creation.icosphere(subdivisions=2), 0),
+                    (trimesh.creation.torus(major_radius=1.0, minor_radius=0.3), 1)):
+        faces = np.delete(mesh.faces, _far_faces(mesh, holes), axis=0)
+        assert boundary_loops(faces) == holes
+        assert genus(faces) == g
+
+
+def test_genus_refuses_what_is_not_one_orientable_surface():
+    sphere = trimesh.creation.icosphere(subdivisions=1)
+    two = np.concatenate([sphere.faces, sphere.faces + len(sphere.vertices)])  # two spheres: Euler characteristic 4
+    with pytest.raises(ValueError, match="one component"):
+        genus(two)
+
+
+def test_topology_mismatch_names_both_shapes_only_when_they_differ():
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    torus = trimesh.creation.torus(major_radius=1.0, minor_radius=0.3)
+    shuffled = np.random.default_rng(1).permutation(len(sphere.vertices))[sphere.faces]
+    assert topology_mismatch("a.off", sphere.faces, "b.off", shuffled) is None  # vertex order is not topology
+    note = topology_mismatch("a.off", sphere.faces, "b.off", torus.faces)
+    assert "a.off has genus 0" in note and "b.off genus 1" in note
+    disc = np.delete(sphere.faces, 0, axis=0)
+    assert "b.off genus 0 and 1 boundary loops" in topology_mismatch("a.off", sphere.faces, "b.off", disc)

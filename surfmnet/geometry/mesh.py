@@ -188,15 +188,52 @@ def count_components(n_verts: int, faces: np.ndarray) -> int:
     return len(np.unique(face_components(faces, n_verts)))
 
 
+def boundary_loops(faces: np.ndarray) -> int:
+    """Number of boundary loops of a surface: connected pieces of the edges that only one face uses
+    (0 for a closed surface). faces (F, 3) int."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    edges, counts = np.unique(np.sort(half_edges(faces), axis=1), axis=0, return_counts=True)
+    border = edges[counts == 1]
+    if not len(border):
+        return 0
+    ids, local = np.unique(border, return_inverse=True)
+    local = local.reshape(border.shape)
+    graph = sp.csr_matrix((np.ones(len(local), dtype=np.int8), (local[:, 0], local[:, 1])), shape=(len(ids),) * 2)
+    return int(connected_components(graph, directed=False)[0])
+
+
 def genus(faces: np.ndarray) -> int:
-    """Genus of a closed orientable surface of one component, from its Euler characteristic
-    ``V - E + F = 2 - 2 g`` (V: referenced vertices, E: distinct edges). faces (F, 3) int."""
+    """Genus of an orientable surface of one component, from its Euler characteristic
+    ``V - E + F = 2 - 2 g - b`` (V: referenced vertices, E: distinct edges, b: boundary loops).
+    faces (F, 3) int."""
     f = np.asarray(faces, dtype=np.int64)
     n_edges = len(np.unique(np.sort(half_edges(f), axis=1), axis=0))
     euler = len(np.unique(f)) - n_edges + len(f)
-    if euler % 2:
-        raise ValueError(f"Euler characteristic {euler} is odd: not a closed orientable surface")
-    return (2 - euler) // 2
+    rest = 2 - euler - boundary_loops(f)
+    if rest % 2 or rest < 0:
+        raise ValueError(f"Euler characteristic {euler} with {boundary_loops(f)} boundary loops: "
+                         "not an orientable manifold surface of one component")
+    return rest // 2
+
+
+def topology_mismatch(path_1: str, faces_1: np.ndarray, path_2: str, faces_2: np.ndarray) -> str | None:
+    """A warning when two shapes to be matched differ in genus or boundary loops (no continuous
+    bijection between them exists), else None. faces_i (F_i, 3) int; path_i names the shape."""
+    def describe(faces: np.ndarray) -> tuple[int | None, int]:
+        try:
+            return genus(faces), boundary_loops(faces)
+        except ValueError:  # non-manifold or non-orientable: no genus to compare
+            return None, boundary_loops(faces)
+
+    (g_1, b_1), (g_2, b_2) = describe(faces_1), describe(faces_2)
+    if (g_1, b_1) == (g_2, b_2) or (None in (g_1, g_2) and b_1 == b_2):
+        return None
+    return (f"{path_1} has genus {g_1} and {b_1} boundary loops, {path_2} genus {g_2} and {b_2} boundary loops: their surfaces "
+            "differ in topology, so no map between them is continuous; a meshing that joined touching parts "
+            "(marching cubes fusing a hand to the head, say) or opened holes is the usual cause, and errors "
+            "near the joins can be several times the usual")
 
 
 def nonmanifold_edges(faces: np.ndarray) -> np.ndarray:
