@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterable
 import numpy as np
 
 from surfmnet.errors import InputError
-from surfmnet.geometry.mesh import half_edges, nonmanifold_problem, vertex_components
+from surfmnet.geometry.mesh import edge_face_counts, half_edges, nonmanifold_problem, vertex_components
 from surfmnet.specs import GeodesicsSpec
 
 logger = logging.getLogger(__name__)
@@ -161,7 +161,7 @@ def patch_exact(verts: np.ndarray, faces: np.ndarray, source: int, inside: np.nd
         local = local.reshape(-1, 3)
         where = np.searchsorted(patch_verts, source)
     dist = exact_distances(verts[patch_verts], local, int(where))
-    unique, count = np.unique(np.sort(half_edges(local), axis=1), axis=0, return_counts=True)
+    unique, count = edge_face_counts(local)
     boundary = unique[count == 1]  # edges of one patch face
     unreached = ~np.isfinite(dist)
     if unreached.any():  # the faces at a vertex MMP did not reach leave the patch: their edges bound it too

@@ -161,16 +161,25 @@ def half_edges(faces: np.ndarray) -> np.ndarray:
     return np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]], axis=0)
 
 
-def vertex_components(faces: np.ndarray, n_verts: int) -> np.ndarray:
-    """(n_verts,) connected-component label of each vertex through the faces (two edges per face
-    connect its three vertices; a vertex no face uses is a component of its own)."""
+def edge_face_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct edges (E, 2) int64 as sorted vertex pairs, and the number of faces using each (E,)."""
+    return np.unique(np.sort(half_edges(faces), axis=1), axis=0, return_counts=True)
+
+
+def _graph_components(edges: np.ndarray, n_nodes: int) -> np.ndarray:
+    """(n_nodes,) connected-component label of each node of the undirected graph of edges (E, 2)."""
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
 
-    f = np.asarray(faces, dtype=np.int64)
-    edges = np.concatenate([f[:, [0, 1]], f[:, [1, 2]]])
-    graph = sp.csr_matrix((np.ones(len(edges), dtype=np.int8), (edges[:, 0], edges[:, 1])), shape=(n_verts, n_verts))
+    graph = sp.csr_matrix((np.ones(len(edges), dtype=np.int8), (edges[:, 0], edges[:, 1])), shape=(n_nodes, n_nodes))
     return connected_components(graph, directed=False)[1]
+
+
+def vertex_components(faces: np.ndarray, n_verts: int) -> np.ndarray:
+    """(n_verts,) connected-component label of each vertex through the faces (two edges per face
+    connect its three vertices; a vertex no face uses is a component of its own)."""
+    f = np.asarray(faces, dtype=np.int64)
+    return _graph_components(np.concatenate([f[:, [0, 1]], f[:, [1, 2]]]), n_verts)
 
 
 def face_components(faces: np.ndarray, n_verts: int) -> np.ndarray:
@@ -191,17 +200,12 @@ def count_components(n_verts: int, faces: np.ndarray) -> int:
 def boundary_loops(faces: np.ndarray) -> int:
     """Number of boundary loops of a surface: connected pieces of the edges that only one face uses
     (0 for a closed surface). faces (F, 3) int."""
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components
-
-    edges, counts = np.unique(np.sort(half_edges(faces), axis=1), axis=0, return_counts=True)
+    edges, counts = edge_face_counts(faces)
     border = edges[counts == 1]
     if not len(border):
         return 0
     ids, local = np.unique(border, return_inverse=True)
-    local = local.reshape(border.shape)
-    graph = sp.csr_matrix((np.ones(len(local), dtype=np.int8), (local[:, 0], local[:, 1])), shape=(len(ids),) * 2)
-    return int(connected_components(graph, directed=False)[0])
+    return int(_graph_components(local.reshape(border.shape), len(ids)).max()) + 1
 
 
 def genus(faces: np.ndarray) -> int:
@@ -209,11 +213,11 @@ def genus(faces: np.ndarray) -> int:
     ``V - E + F = 2 - 2 g - b`` (V: referenced vertices, E: distinct edges, b: boundary loops).
     faces (F, 3) int."""
     f = np.asarray(faces, dtype=np.int64)
-    n_edges = len(np.unique(np.sort(half_edges(f), axis=1), axis=0))
-    euler = len(np.unique(f)) - n_edges + len(f)
-    rest = 2 - euler - boundary_loops(f)
+    euler = len(np.unique(f)) - len(edge_face_counts(f)[0]) + len(f)
+    loops = boundary_loops(f)
+    rest = 2 - euler - loops
     if rest % 2 or rest < 0:
-        raise ValueError(f"Euler characteristic {euler} with {boundary_loops(f)} boundary loops: "
+        raise ValueError(f"Euler characteristic {euler} with {loops} boundary loops: "
                          "not an orientable manifold surface of one component")
     return rest // 2
 
@@ -222,10 +226,11 @@ def topology_mismatch(path_1: str, faces_1: np.ndarray, path_2: str, faces_2: np
     """A warning when two shapes to be matched differ in genus or boundary loops (no continuous
     bijection between them exists), else None. faces_i (F_i, 3) int; path_i names the shape."""
     def describe(faces: np.ndarray) -> tuple[int | None, int]:
+        loops = boundary_loops(faces)
         try:
-            return genus(faces), boundary_loops(faces)
+            return genus(faces), loops
         except ValueError:  # non-manifold or non-orientable: no genus to compare
-            return None, boundary_loops(faces)
+            return None, loops
 
     (g_1, b_1), (g_2, b_2) = describe(faces_1), describe(faces_2)
     if (g_1, b_1) == (g_2, b_2) or (None in (g_1, g_2) and b_1 == b_2):
@@ -238,9 +243,8 @@ def topology_mismatch(path_1: str, faces_1: np.ndarray, path_2: str, faces_2: np
 
 def nonmanifold_edges(faces: np.ndarray) -> np.ndarray:
     """Edges (as sorted vertex pairs) shared by more than two faces. -> (E', 2) int64."""
-    edges = np.sort(half_edges(faces), axis=1)
-    uniq, counts = np.unique(edges, axis=0, return_counts=True)
-    return uniq[counts > 2]
+    edges, counts = edge_face_counts(faces)
+    return edges[counts > 2]
 
 
 def nonmanifold_problem(faces: np.ndarray) -> str | None:
