@@ -229,6 +229,10 @@ studies:
       half_lr_1800: &diffusion_half_lr_1800 {<<: *diffusion_half_lr_900, n_steps: 1800, snapshot_every: 600}
       half_lr_1800_seed1: {<<: *diffusion_half_lr_1800, seed: 1}
       half_lr_1800_seed2: {<<: *diffusion_half_lr_1800, seed: 2}
+      # half_lr_1800 with the reference's dropout (p = 0.5 in each block's MLP), float32 as half_lr_1800 ran (R13)
+      dropout_1800: &diffusion_dropout_1800 {<<: *diffusion_half_lr_1800, dropout: 0.5, precision: float32}
+      dropout_1800_seed1: {<<: *diffusion_dropout_1800, seed: 1}
+      dropout_1800_seed2: {<<: *diffusion_dropout_1800, seed: 2}
       # the default (1800 steps) run on to 3600, its fields of 2026-12-24 pinned; a snapshot every 300 steps, so that
       # the default's own model (its lowest monitored loss up to step 1800) is among them (SCAPE_r: R10)
       steps_3600: &diffusion_steps_3600 {fmap_mask: resolvent, coupling_samples: 1000, restarts: 3, restart_steps: 100,
