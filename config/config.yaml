@@ -233,6 +233,11 @@ studies:
       dropout_1800: &diffusion_dropout_1800 {<<: *diffusion_half_lr_1800, dropout: 0.5, precision: float32}
       dropout_1800_seed1: {<<: *diffusion_dropout_1800, seed: 1}
       dropout_1800_seed2: {<<: *diffusion_dropout_1800, seed: 2}
+      # half_lr_1800 in bf16 (what `precision: auto` trains on a CPU with native bf16; half_lr_1800 ran float32) and
+      # run on to 3600 steps; a snapshot every 300 steps, so that the 1800-step model is among them (R14, R15)
+      bf16_3600: &diffusion_bf16_3600 {<<: *diffusion_half_lr_1800, n_steps: 3600, snapshot_every: 300, precision: bf16}
+      bf16_3600_seed1: {<<: *diffusion_bf16_3600, seed: 1}
+      bf16_3600_seed2: {<<: *diffusion_bf16_3600, seed: 2}
       # the default (1800 steps) run on to 3600, its fields of 2026-12-24 pinned; a snapshot every 300 steps, so that
       # the default's own model (its lowest monitored loss up to step 1800) is among them (SCAPE_r: R10)
       steps_3600: &diffusion_steps_3600 {fmap_mask: resolvent, coupling_samples: 1000, restarts: 3, restart_steps: 100,
