@@ -60,6 +60,8 @@ presets:
   # diffusion_fast: diffusion_cpu stopped at step 600, a third of its steps: the ten-minute training (R11, R12 in
   # docs/results.md)
   diffusion_fast: {<<: *diffusion_cpu, n_steps: 600}
+  # diffusion_long: diffusion_cpu run on to 3600 steps, FAUST_r's DiffusionNet preset (R15 in docs/results.md)
+  diffusion_long: {<<: *diffusion_cpu, n_steps: 3600}
   # study: the cpu preset's loss and network on a short schedule, for the ablation / K / correlation studies
   study: {<<: *cpu, n_steps: 1500, checkpoint_every: 250}
   quick: {batch_size: 4, n_steps: 250, lr: 1.0e-3, n_samples: 600, k_eig: 30, checkpoint_every: 50}
@@ -263,6 +265,7 @@ datasets:
     split: {train: [0, 70], val: [70, 80], test: [80, 100]}
   faust_remeshed:
     ground_truth: vts
+    diffusion_preset: diffusion_long
     split: {train: [0, 70], val: [70, 80], test: [80, 100]}
   # FAUST_r's shapes decimated to 2500 of their vertices, and FAUST_r with its networks trained on those: the
   # diffusion study's coarse arms (results/studies/faust_remeshed_coarse/diffusion/<arm>)
